@@ -145,7 +145,13 @@ class Polygon2D(_Frozen):
 
     exterior: list[XY] = Field(min_length=3)
     holes: list[list[XY]] = Field(default_factory=list)
-    top_m: float | None = Field(default=None, description="height of the object's top above ground, if known")
+    top_m: float | None = Field(default=None, description="local z of the object's top, if known")
+    bottom_m: float | None = Field(
+        default=None, description="local z of the object's underside (an overhang); None: it stands on the ground"
+    )
+    kind: Literal["building", "obstacle", "terrain"] = Field(
+        default="obstacle", description="terrain: the ground itself (the take-off column may start on it)"
+    )
     label: str = ""
 
 
@@ -276,6 +282,14 @@ class Survey(_Frozen):
     geofence_wgs84: list[list[float]] = Field(min_length=3, description="the same as [lat, lon] pairs")
     max_altitude_m: float = Field(gt=0, description="altitude limit above take-off")
     missions: list[Mission]
+    solids: list[Polygon2D] = Field(
+        default_factory=list,
+        description=(
+            "the site model: everything the site's data shows (building, obstacles, reconnaissance mesh, "
+            "terrain) as prisms from bottom_m (None: the ground) to top_m; when given, the safety check "
+            "measures every leg against these and not the missions' cross-sections"
+        ),
+    )
     notes: list[str] = Field(default_factory=list)
 
     @model_validator(mode="after")

@@ -23,6 +23,15 @@ with an end neither at a mission altitude nor on the ground) is checked against 
 cross-section of every mission, whatever its altitude, and against a cross-section with a known
 ``top_m`` when it starts below that top. An unknown height never passes unchecked.
 
+With a site model (``Survey.solids``, what every survey the planner writes carries) the rule is
+simpler and stricter, and the missions' cross-sections are not read: every solid stands from its
+``bottom_m`` (the ground when None) to its ``top_m``, and a leg must keep ``min_clearance_m``
+horizontally from every solid whose vertical extent, grown by ``min_clearance_m`` up and down,
+meets the leg's altitudes (a cylinder of that radius and half-height round every point of the leg:
+the Euclidean clearance is then at least ``min_clearance_m``, vertically too). The ground is a
+solid like any other (``kind`` terrain); only the take-off climb and the final descent, which must
+touch it, are measured against terrain from ``min_clearance_m`` above the take-off ground up.
+
 >>> leg = Leg(0, (-30.0, -14.0, 0.0), (-30.0, -14.0, 5.0), "ground -> takeoff")
 >>> leg.low_m, leg.high_m   # a vertical climb is checked at every height from 0 to 5 m
 (0.0, 5.0)
@@ -146,6 +155,51 @@ class _Solid:
     top_known: bool = True
 
 
+@dataclass(frozen=True)
+class _ModelSolid:
+    """A prism of the site model: from ``bottom_m`` (-inf: the ground) to ``top_m``."""
+
+    geometry: shapely.Geometry
+    bottom_m: float
+    top_m: float
+    terrain: bool
+    label: str
+
+
+def _model_solids(survey: Survey) -> list[_ModelSolid]:
+    out = []
+    for polygon in survey.solids:
+        geometry = shapely.Polygon(polygon.exterior, polygon.holes)
+        top = polygon.top_m if polygon.top_m is not None else np.inf
+        bottom = polygon.bottom_m if polygon.bottom_m is not None else -np.inf
+        name = f"{polygon.kind} {polygon.label}".strip() if polygon.label else polygon.kind
+        out.append(_ModelSolid(geometry, bottom, top, polygon.kind == "terrain", name))
+    return out
+
+
+def _ground_leg(leg: Leg, survey: Survey) -> bool:
+    """The take-off climb or the final descent: a vertical leg with an end on the take-off ground."""
+    t = survey.takeoff
+    on_ground = min(leg.start[2], leg.end[2]) <= t.z_m + LEVEL_M
+    vertical = np.hypot(leg.start[0] - leg.end[0], leg.start[1] - leg.end[1]) <= LEVEL_M
+    return bool(on_ground and vertical)
+
+
+def _model_relevance(legs: Sequence[Leg], solids: Sequence[_ModelSolid], survey: Survey) -> np.ndarray:
+    """Per leg and solid: does the solid, grown by the clearance vertically, meet the leg's altitudes."""
+    c = survey.plan.min_clearance_m
+    lows = np.array([leg.low_m for leg in legs])
+    highs = np.array([leg.high_m for leg in legs])
+    ground = np.array([_ground_leg(leg, survey) for leg in legs])
+    terrain_low = np.where(ground, np.maximum(lows, survey.takeoff.z_m + c), lows)
+    tops = np.array([s.top_m for s in solids])
+    bottoms = np.array([s.bottom_m for s in solids])
+    terrain = np.array([s.terrain for s in solids])
+    low = np.where(terrain[None, :], terrain_low[:, None], lows[:, None])
+    relevant: np.ndarray = (low < tops[None, :] + c - TOLERANCE_M) & (highs[:, None] > bottoms[None, :] - c)
+    return relevant
+
+
 def _solids(survey: Survey) -> list[_Solid]:
     out: list[_Solid] = []
 
@@ -167,7 +221,12 @@ def keepout_at(survey: Survey, z_m: float, margin_m: float) -> shapely.Geometry:
     """The area a horizontal leg at height ``z_m`` must not enter: every cross-section standing that
     high (by the same rule as :func:`check_flight`), grown by ``margin_m``. Empty when none stands there.
     """
-    shapes = [s.geometry for s in _solids(survey) if z_m < s.top_m + TOLERANCE_M]
+    c = survey.plan.min_clearance_m
+    model = _model_solids(survey)
+    if model:
+        shapes = [s.geometry for s in model if s.bottom_m - c < z_m < s.top_m + c]
+    else:
+        shapes = [s.geometry for s in _solids(survey) if z_m < s.top_m + TOLERANCE_M]
     if not shapes:
         return shapely.Polygon()
     return shapely.union_all(shapes).buffer(margin_m, quad_segs=8)
@@ -189,16 +248,21 @@ def check_flight(flight: Flight, survey: Survey) -> FlightCheck:
     needed = survey.plan.min_clearance_m
     lines = shapely.linestrings([[leg.start[:2], leg.end[:2]] for leg in legs]) if legs else np.array([])
     # A zero-length leg (vertical) is a degenerate line; distance still works on it as a point.
-    solids = _solids(survey)
+    model = _model_solids(survey)
+    solids: Sequence[_Solid | _ModelSolid] = model if model else _solids(survey)
     min_clearance: float | None = None
     if legs and solids:
         geoms = np.array([s.geometry for s in solids], dtype=object)
         distances = shapely.distance(lines[:, None], geoms[None, :])
-        lows = np.array([leg.low_m for leg in legs])
-        tops = np.array([s.top_m for s in solids])
-        relevant = lows[:, None] < tops[None, :] + TOLERANCE_M
-        unknown = np.array([not s.top_known for s in solids])
-        relevant |= _off_mission(legs, survey)[:, None] & unknown[None, :]
+        if model:
+            relevant = _model_relevance(legs, model, survey)
+        else:
+            legacy = _solids(survey)
+            lows = np.array([leg.low_m for leg in legs])
+            tops = np.array([s.top_m for s in legacy])
+            relevant = lows[:, None] < tops[None, :] + TOLERANCE_M
+            unknown = np.array([not s.top_known for s in legacy])
+            relevant |= _off_mission(legs, survey)[:, None] & unknown[None, :]
         masked = np.where(relevant, distances, np.inf)
         if np.isfinite(masked).any():
             min_clearance = float(masked.min())
@@ -249,7 +313,10 @@ def check_flight(flight: Flight, survey: Survey) -> FlightCheck:
                     item.relative_altitude_m,
                 )
             )
+    terrain_known = any(p.kind == "terrain" for p in survey.solids)
     for index, item in enumerate(flight.items):
+        if terrain_known:
+            break  # the terrain is a solid of the site model: its clearance was measured above
         if item.kind is not FlightItemKind.LAND and item.z_m < MIN_HEIGHT_M:
             violations.append(
                 Violation(

@@ -49,6 +49,7 @@ __all__ = [
     "DEFAULT_LEVEL_HEIGHT_M",
     "CameraPreset",
     "CameraSpec",
+    "DemGrid",
     "Feature",
     "FeatureCollection",
     "GeoJSONFile",
@@ -185,6 +186,10 @@ class SiteFile(_Strict):
         default_factory=lambda: [0.0, 0.0, 0.0], description="added to mesh vertices before any transform"
     )
     obstacles: str | None = Field(default=None, description="GeoJSON of trees, poles, neighbours")
+    dem: str | None = Field(
+        default=None,
+        description="DEM GeoTIFF of the ground (any CRS, in the file); heights in origin.alt's datum",
+    )
     takeoff: LatLon | None = Field(default=None, description="default: a safe point the planner picks")
     level_height_m: float = Field(default=DEFAULT_LEVEL_HEIGHT_M, gt=0.5, le=20.0)
     camera: CameraSpec = Field(default_factory=lambda: CameraSpec(preset="dji-phantom-4-pro"))
@@ -750,6 +755,64 @@ def _local_point(site: SiteFile, point: LatLon, frame: LocalFrame, field_name: s
 
 
 @dataclass(frozen=True)
+class DemGrid:
+    """The DEM resampled to the local frame: ground z (relative to the origin) on cell centres, NaN = none."""
+
+    x0: float
+    y0: float
+    res: float
+    z: np.ndarray  # (ny, nx), row = y index
+
+
+DEM_MAX_EXTENT_M = 400.0  # the DEM is read this far round the origin at most
+DEM_MIN_RES_M = 0.5
+
+
+def _read_dem(site: SiteFile, frame: LocalFrame) -> DemGrid:
+    """Read ``site.dem`` with rasterio and resample it (bilinear) onto a local grid about the origin."""
+    import rasterio  # a site without a DEM never pays for the import
+    from rasterio.errors import RasterioError
+
+    assert site.dem is not None
+    path = site.path_of(site.dem)
+    try:
+        with rasterio.open(path) as src:
+            band = src.read(1, masked=True).astype(float).filled(np.nan)
+            transform, crs = src.transform, src.crs
+    except (RasterioError, OSError) as exc:
+        raise SiteError(f"cannot read the DEM: {exc}".splitlines()[0], source=str(path), field="dem") from exc
+    if crs is None:
+        raise SiteError("the DEM GeoTIFF has no CRS", source=str(path), field="dem")
+    if not np.isfinite(band).any():
+        raise SiteError("the DEM holds no valid height", source=str(path), field="dem")
+    res = max(DEM_MIN_RES_M, min(abs(transform.a), abs(transform.e)))
+    axis = np.arange(-DEM_MAX_EXTENT_M, DEM_MAX_EXTENT_M + res, res)
+    xx, yy = np.meshgrid(axis, axis)
+    lat, lon = frame.to_wgs84(xx.ravel(), yy.ravel())
+    try:
+        to_dem = Transformer.from_crs("EPSG:4326", crs.to_wkt(), always_xy=True)
+        ex, ey = to_dem.transform(lon, lat)
+    except Exception as exc:  # pyproj raises several kinds for an unusable CRS: one boundary
+        raise SiteError(f"unusable CRS: {exc}".splitlines()[0], source=str(path), field="dem") from exc
+    inverse = ~transform
+    cols, rows = inverse * (np.asarray(ex), np.asarray(ey))
+    from scipy import ndimage
+
+    filled = np.where(np.isfinite(band), band, np.nanmean(band))
+    z = ndimage.map_coordinates(filled, [np.asarray(rows) - 0.5, np.asarray(cols) - 0.5], order=1, mode="nearest")
+    h, w = band.shape
+    nearest = np.clip(np.round(np.asarray(rows) - 0.5).astype(int), 0, h - 1), np.clip(
+        np.round(np.asarray(cols) - 0.5).astype(int), 0, w - 1
+    )
+    outside = (np.asarray(cols) < 0) | (np.asarray(rows) < 0) | (np.asarray(cols) > w) | (np.asarray(rows) > h)
+    z = np.where(outside | ~np.isfinite(band[nearest]), np.nan, z - frame.altitude_amsl_m)
+    grid = z.reshape(xx.shape)
+    if not np.isfinite(grid).any():
+        raise SiteError("the DEM does not cover the site", source=str(path), field="dem")
+    return DemGrid(float(axis[0]), float(axis[0]), float(res), grid)
+
+
+@dataclass(frozen=True)
 class SitePart:
     """A level, building part or obstacle: a local footprint extruded from ``min_height_m`` to ``height_m``."""
 
@@ -771,6 +834,7 @@ class SiteGeometry:
     obstacles: tuple[SitePart, ...]
     takeoff_xy: tuple[float, float] | None
     notes: tuple[str, ...] = ()
+    dem: DemGrid | None = None
 
     @property
     def name(self) -> str:
@@ -863,6 +927,7 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     if site.mesh is not None:
         site_mesh = _to_local_mesh(site, _read_mesh(site, site.mesh, "mesh"), frame, "mesh")
     obstacles = _load_obstacles(site, frame)
+    dem = _read_dem(site, frame) if site.dem is not None else None
     takeoff_xy = None
     if site.takeoff is not None:
         takeoff_xy = _local_point(site, site.takeoff, frame, "takeoff")
@@ -884,5 +949,5 @@ def read_site(site_path: str | Path) -> SiteGeometry:
         top = float(building_mesh.bounds[1][2])
     _check_limits(site, top)
     return SiteGeometry(
-        site, frame, tuple(levels), building_mesh, site_mesh, tuple(obstacles), takeoff_xy, tuple(notes)
+        site, frame, tuple(levels), building_mesh, site_mesh, tuple(obstacles), takeoff_xy, tuple(notes), dem
     )

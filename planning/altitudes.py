@@ -16,11 +16,15 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from planning.boundary import footprint_all
 from planning.scene import Scene
+from planning.sitemodel import HEIGHT_STEP_M
 
 __all__ = ["MIN_ALTITUDE_M", "Layer", "band_layers", "dedupe", "height_bands", "plan_layers"]
 
 MIN_ALTITUDE_M = 2.0  # lowest flight altitude above flat ground
+TERRAIN_QUANTILE = 0.75  # the lowest layer clears this share of the ground along its offset line
+TERRAIN_MARGIN_M = 0.2
 ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
 MAX_UP_PITCH_DEG = 30.0
 MAX_DOWN_PITCH_DEG = -60.0
@@ -55,6 +59,22 @@ class Layer:
 def vertical_clearance_m(scene: Scene) -> float:
     """How far above a roof (or below a ceiling) a flight keeps: clearance plus GPS error."""
     return scene.plan.min_clearance_m + scene.plan.gps_error_m
+
+
+def layer_floor_m(scene: Scene) -> float:
+    """The lowest wall-layer altitude: 2 m (and min clearance) above flat ground; on modelled
+    terrain, min clearance above the ground the lowest loop mostly flies over (its 75th
+    percentile along the offset line), rounded up to the site model's height step. Where the
+    ground rises higher the terrain blocks the loop and the layer is flown in open stretches."""
+    plan = scene.plan
+    flat = max(MIN_ALTITUDE_M, plan.min_clearance_m)
+    model = scene.site_model
+    if not model.has_terrain:
+        return scene.base_m + flat
+    ring = footprint_all(scene).buffer(plan.distance_m)
+    pts = shapely.get_coordinates(shapely.segmentize(shapely.boundary(ring), 1.0))
+    ground = float(np.quantile(model.ground_at(pts), TERRAIN_QUANTILE))
+    return max(scene.base_m + flat, ground + plan.min_clearance_m + HEIGHT_STEP_M + TERRAIN_MARGIN_M)
 
 
 def height_bands(scene: Scene) -> list[tuple[float, float]]:
@@ -101,8 +121,7 @@ def band_layers(
     half_eff = EDGE_DEPTH_FACTOR * r * tan_v
     overlap = plan.vertical_overlap if vertical_overlap is None else vertical_overlap
     step = max(2.0 * r * tan_v * (1.0 - overlap), 0.25)
-    a_min = MIN_ALTITUDE_M if lo < 0.5 else lo + vertical_clearance_m(scene) + 0.5
-    a_min = max(a_min, plan.min_clearance_m)
+    a_min = layer_floor_m(scene) if lo < scene.base_m + 0.5 else lo + vertical_clearance_m(scene) + 0.5
     row = min(plan.patch_size_m, hi - lo) / 2.0
     first = max(lo + half_eff, a_min)
     last = hi - half_eff

@@ -1,10 +1,16 @@
-"""The obstacle map at one mission altitude (Sharma et al. 2019, sec. 4.3).
+"""The obstacle map at one mission altitude (Sharma et al. 2019, sec. 4.3), read off the site model.
 
-Obstacles are the site's declared obstacles (trees, poles, neighbours) whose vertical extent
-comes within the vertical clearance of the altitude, plus the reconnaissance mesh sliced at
-h - 1 m, h and h + 1 m (robust to open meshes, see ``boundary.slice_mesh``) with the target
-building (its footprint, slightly buffered) removed. The map keeps the real polygons (for the
-independent clearance check) and their dilation by twice the GPS error (for planning).
+Everything standing within the vertical clearance of the altitude (``planning.sitemodel``: the
+declared obstacles, the reconnaissance mesh's cells, and the terrain within ``min_clearance_m``
+below) is split in two roles:
+
+* *obstacles*, kept the GPS margin from (dilated by twice the GPS error for planning) and
+  occluding the view: declared obstacles, and mesh cells and terrain away from the target;
+* the *building*, kept ``min_clearance_m`` from: the target's levels at this altitude, and the
+  mesh cells and terrain within ``SMEAR_M`` of its footprint (a DSM's smeared walls, the ground at
+  the wall's foot), which are not occluders of the wall they belong to.
+
+The map keeps the real polygons (for the independent clearance check) and their dilation.
 """
 
 from __future__ import annotations
@@ -14,14 +20,13 @@ from dataclasses import dataclass
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from planning.boundary import clearance_building_at, footprint_all, slice_mesh
+from planning.boundary import clearance_building_at
 from planning.geometry import EMPTY, as_polygons
 from planning.scene import Scene
 
-__all__ = ["MESH_SLICE_OFFSET_M", "TARGET_REMOVAL_BUFFER_M", "ObstacleMap", "obstacle_map"]
+__all__ = ["TERRAIN_MARGIN_M", "ObstacleMap", "obstacle_map"]
 
-MESH_SLICE_OFFSET_M = 1.0  # the reconnaissance mesh is sliced at h - 1, h, h + 1
-TARGET_REMOVAL_BUFFER_M = 1.0  # the target's footprint is grown by this before removal from the mesh slices
+TERRAIN_MARGIN_M = 0.1  # terrain counts from min clearance plus this below the altitude
 
 
 @dataclass(frozen=True)
@@ -40,33 +45,26 @@ class ObstacleMap:
         return shapely.union_all([self.building, self.obstacles])
 
 
+def _polygons(geom: BaseGeometry) -> BaseGeometry:
+    polys = [p for p in as_polygons(geom) if p.area > 0.01]
+    return shapely.union_all(polys) if polys else EMPTY
+
+
 def obstacle_map(scene: Scene, altitude: float, vertical_clearance: float) -> ObstacleMap:
-    """Build the obstacle map at ``altitude`` (local metres above ground)."""
-    parts: list[BaseGeometry] = []
-    notes: list[str] = []
+    """Build the obstacle map at ``altitude`` (local z)."""
+    model = scene.site_model
     lo, hi = altitude - vertical_clearance, altitude + vertical_clearance
-    for obs in scene.obstacles:
-        if obs.min_height_m < hi and obs.height_m > lo:
-            parts.append(obs.footprint)
-    if scene.site_mesh is not None:
-        open_total = 0
-        mesh_parts = []
-        for dz in (-MESH_SLICE_OFFSET_M, 0.0, MESH_SLICE_OFFSET_M):
-            cut = slice_mesh(scene.site_mesh, altitude + dz)
-            open_total += cut.open_pieces
-            mesh_parts.append(cut.polygons)
-        mesh_obs = shapely.union_all(mesh_parts)
-        target = footprint_all(scene).buffer(TARGET_REMOVAL_BUFFER_M)
-        mesh_obs = mesh_obs.difference(target)
-        parts.append(mesh_obs)
-        if open_total:
-            notes.append(
-                f"site mesh at {altitude:.1f} m: {open_total} open section pieces could not be closed "
-                "and were kept as thin walls"
-            )
-    polys = [p for p in as_polygons(shapely.union_all(parts)) if p.area > 0.01] if parts else []
-    obstacles = shapely.union_all(polys) if polys else EMPTY
-    building = clearance_building_at(scene, altitude, vertical_clearance)
+    terrain_lo = altitude - scene.plan.min_clearance_m - TERRAIN_MARGIN_M
+    declared, sensed = [], []
+    for solid in model.standing(lo, hi, ("obstacle",)):
+        (declared if solid.declared else sensed).append(solid.footprint)
+    sensed += [solid.footprint for solid in model.standing(terrain_lo, hi, ("terrain",))]
+    sensed_all = shapely.union_all(sensed) if sensed else EMPTY
+    zone = model.target_zone
+    near = sensed_all.intersection(zone) if not sensed_all.is_empty else EMPTY
+    far = sensed_all.difference(zone) if not sensed_all.is_empty else EMPTY
+    obstacles = _polygons(shapely.union_all([*declared, far]))
+    building = _polygons(shapely.union_all([clearance_building_at(scene, altitude, vertical_clearance), near]))
     dilation = 2.0 * scene.plan.gps_error_m
     dilated = obstacles.buffer(dilation) if not obstacles.is_empty and dilation > 0 else obstacles
-    return ObstacleMap(altitude, obstacles, building, dilated, tuple(notes))
+    return ObstacleMap(altitude, obstacles, building, dilated, ())

@@ -282,10 +282,10 @@ OVER_ROOF_CANDIDATES = 16  # entry points tried, nearest the take-off point firs
 
 
 def _top_near(scene: Scene, area: BaseGeometry) -> float:
-    """The highest top of the building levels and obstacles within ``area``."""
-    tops = [0.0]
-    tops += [lv.height_m for lv in scene.levels if lv.footprint.intersects(area)]
-    tops += [o.height_m for o in scene.obstacles if o.footprint.intersects(area)]
+    """The highest top of any solid of the site model (building, obstacles, mesh, terrain) in ``area``."""
+    shapely.prepare(area)
+    tops = [scene.base_m]
+    tops += [s.top_m for s in scene.site_model.solids if area.intersects(s.footprint)]
     return max(tops)
 
 
@@ -298,12 +298,12 @@ def access_over_roof(
     lowest z >= the top of every building level and obstacle near the straight line
     + min_clearance_m + gps_error_m (rounded up to 0.1 m), not above the altitude limit; the
     line must be clear of the obstacle map at that altitude, and the vertical columns at the
-    entry point and the take-off point clear of every level's footprint and every obstacle over
-    the whole height range. Returns (route, arc position of the entry point, altitude) or None;
-    always None with a building or site mesh (no known tops for the safety check to prove it).
+    entry point and the take-off point clear of every solid of the site model over their height
+    ranges. Returns (route, arc position of the entry point, altitude) or None; None for a target
+    given only as a mesh (no levels whose tops the route could be proven over).
     """
-    if not scene.levels or scene.site_mesh is not None:
-        return None  # a mesh gives no known tops: the safety check could not prove the route over it
+    if not scene.levels:
+        return None
     plan = scene.plan
     dil = 2.0 * plan.gps_error_m
     need = max(plan.min_clearance_m + CLEARANCE_MARGIN_M, dil)
@@ -314,6 +314,7 @@ def access_over_roof(
     dist = np.hypot(*(pts - takeoff).T)
     maps: dict[float, ObstacleMap] = {}
     columns: dict[float, BaseGeometry] = {}
+    takeoff_ground = float(scene.site_model.ground_at(takeoff[None, :])[0])
     for k in np.argsort(dist, kind="stable")[:OVER_ROOF_CANDIDATES]:
         line = shapely.LineString([takeoff, pts[k]])
         z = math.ceil((_top_near(scene, line.buffer(need)) + vc) * 10.0 - 1e-9) / 10.0
@@ -321,7 +322,9 @@ def access_over_roof(
             continue
         if z not in maps:
             maps[z] = obstacle_map(scene, z, vc)
-            columns[z] = column_hazards(scene, z)
+            columns[z] = shapely.union_all(
+                [column_hazards(scene, z, takeoff_ground), column_hazards(scene, z, altitude_m)]
+            )
         if not leg_is_clear(takeoff, pts[k], maps[z], plan.min_clearance_m, dil):
             continue
         column = columns[z]
@@ -529,23 +532,9 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
         raise PlanningError(
             f"{scene.name}: no wall mission could be planned safely; see: " + "; ".join(notes[-3:])
         )
-    survey = build_survey(scene, results, takeoff, _merge_mesh_notes(notes))
+    survey = build_survey(scene, results, takeoff, notes)
     _check_clearance(survey)
     return PlanDetails(survey, walls_out, takeoff)
-
-
-def _merge_mesh_notes(notes: list[str]) -> list[str]:
-    """One line for the reconnaissance mesh's open sections instead of one per altitude."""
-    mesh = [n for n in notes if n.startswith("site mesh at ")]
-    if len(mesh) <= 1:
-        return notes
-    counts = [int(n.split(": ")[1].split(" ")[0]) for n in mesh]
-    rest = [n for n in notes if not n.startswith("site mesh at ")]
-    return [
-        *rest,
-        f"site mesh: open section pieces (up to {max(counts)} per altitude, at {len(mesh)} altitudes) "
-        "could not be closed and were kept as thin walls",
-    ]
 
 
 def _check_clearance(survey: Survey) -> None:

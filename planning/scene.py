@@ -12,12 +12,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import shapely
 import trimesh
 
 from missions.geodesy import LocalFrame
 from missions.model import Camera, DroneLimits, PlanSettings
-from missions.site import read_site
+from missions.site import SiteGeometry, read_site
+from planning.sitemodel import DeclaredPart, SiteModel, build_site_model
 
 __all__ = ["Level", "Obstacle", "Scene", "load_scene"]
 
@@ -57,7 +59,31 @@ class Scene:
     camera: Camera
     drone: DroneLimits
     plan: PlanSettings
+    site_model: SiteModel = None  # type: ignore[assignment]  # None: built from the levels and obstacles (flat)
     notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        """A scene made in code (tests, the benchmark) gets its site model from its parts, on flat ground."""
+        if self.site_model is None:
+            if self.levels:
+                footprint = shapely.union_all([lv.footprint for lv in self.levels])
+            elif self.building_mesh is not None:
+                footprint = shapely.MultiPoint(np.asarray(self.building_mesh.vertices)[:, :2]).convex_hull
+            else:
+                footprint = shapely.Point(0.0, 0.0).buffer(1.0)
+            model = build_site_model(
+                tuple(DeclaredPart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels),
+                tuple(DeclaredPart(o.footprint, o.min_height_m, o.height_m, o.label) for o in self.obstacles),
+                footprint,
+                self.site_mesh,
+                None,
+            )
+            object.__setattr__(self, "site_model", model)
+
+    @property
+    def base_m(self) -> float:
+        """The building's ground (local z): the lowest ground round its footprint."""
+        return self.site_model.building_base_m
 
     @property
     def building_top_m(self) -> float:
@@ -72,22 +98,48 @@ def load_scene(site_path: str | Path) -> Scene:
     """Read and validate the site file at ``site_path`` and everything it references.
 
     The reading and validation live in ``missions.site.read_site`` (so ``archcapture check``
-    validates a site without the planner); this turns its parts into the planner's types.
+    validates a site without the planner); this builds the site model (``planning.sitemodel``)
+    and turns the declared parts into the planner's types, their heights made local z above
+    the ground they stand on (the building on its lowest ground, an obstacle on its highest).
     Raises ``SiteError`` (one line: file, field, what is wrong) for any malformed input.
     """
     geo = read_site(site_path)
     site = geo.site
+    model = build_site_model(
+        tuple(DeclaredPart(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.building),
+        tuple(DeclaredPart(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.obstacles),
+        _target_footprint(geo),
+        geo.site_mesh,
+        geo.dem,
+    )
     return Scene(
         name=geo.name,
         site_file=site.source_path,
         frame=geo.frame,
-        levels=tuple(Level(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.building),
+        levels=tuple(
+            Level(s.footprint, s.bottom_m if s.bottom_m is not None else model.building_base_m, s.top_m, s.label)
+            for s in model.solids
+            if s.target
+        ),
         building_mesh=geo.building_mesh,
         site_mesh=geo.site_mesh,
-        obstacles=tuple(Obstacle(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.obstacles),
+        obstacles=tuple(
+            Obstacle(s.footprint, s.bottom_m if s.bottom_m is not None else s.ground_m, s.top_m, s.label)
+            for s in model.solids
+            if s.declared and not s.target
+        ),
         takeoff_xy=geo.takeoff_xy,
         camera=site.camera.to_camera(),
         drone=site.drone,
         plan=site.plan,
+        site_model=model,
         notes=geo.notes,
     )
+
+
+def _target_footprint(geo: SiteGeometry) -> shapely.Geometry:
+    """The target's footprint: its levels, or the plan view of its mesh (convex hull)."""
+    if geo.building:
+        return shapely.union_all([p.footprint for p in geo.building])
+    assert geo.building_mesh is not None
+    return shapely.MultiPoint(np.asarray(geo.building_mesh.vertices)[:, :2]).convex_hull

@@ -25,7 +25,7 @@ from planning.geometry import FloatArray, as_polygons, heading_to_compass, segme
 from planning.legs import FlownItem
 from planning.scene import Scene
 
-__all__ = ["GEOFENCE_MARGIN_M", "MissionResult", "build_mission", "build_survey", "polygons2d"]
+__all__ = ["GEOFENCE_MARGIN_M", "MissionResult", "build_mission", "build_survey", "polygons2d", "site_solids"]
 
 GEOFENCE_MARGIN_M = 15.0
 
@@ -220,7 +220,7 @@ def build_survey(
     scene: Scene, results: Sequence[MissionResult], takeoff_xy: FloatArray, notes: Sequence[str]
 ) -> Survey:
     """The Survey: take-off point, geofence (local and WGS84), limits and every mission."""
-    takeoff_z = 0.0
+    takeoff_z = round(float(scene.site_model.ground_at(np.atleast_2d(takeoff_xy))[0]), 3)
     missions = [build_mission(r, scene, takeoff_z) for r in results]
     pts = [np.atleast_2d(takeoff_xy)]
     for r in results:
@@ -252,5 +252,23 @@ def build_survey(
         geofence_wgs84=[[float(a), float(b)] for a, b in zip(f_lat, f_lon, strict=True)],
         max_altitude_m=scene.drone.max_altitude_m,
         missions=missions,
+        solids=site_solids(scene),
         notes=list(notes),
     )
+
+
+def site_solids(scene: Scene) -> list[Polygon2D]:
+    """The site model's solids as the survey carries them (what the safety check measures against)."""
+    out: list[Polygon2D] = []
+    for solid in scene.site_model.solids:
+        for poly in polygons2d(solid.footprint, solid.label):
+            out.append(
+                poly.model_copy(
+                    update={
+                        "top_m": round(solid.top_m, 3),
+                        "bottom_m": None if solid.bottom_m is None else round(solid.bottom_m, 3),
+                        "kind": solid.kind,
+                    }
+                )
+            )
+    return out

@@ -14,7 +14,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from missions.errors import PlanningError, SiteError
-from planning.boundary import footprint_all, slice_mesh
+from planning.boundary import footprint_all
 from planning.geometry import FloatArray, interpolate_closed
 from planning.scene import Scene
 
@@ -23,26 +23,35 @@ __all__ = ["COMFORT_CLEARANCE_M", "choose_takeoff", "column_hazards"]
 RING_OFFSETS_M = (5.0, 8.0, 12.0, 18.0, 26.0)  # beyond the flight offset
 RING_STEP_M = 2.0
 COMFORT_CLEARANCE_M = 8.0  # more clearance than this is not preferred further
-COLUMN_SLICE_STEP_M = 2.0
+COLUMN_GROUND_STEP_M = 0.5  # candidates are grouped by their ground height in steps of this
 
 
-def column_hazards(scene: Scene, top_m: float) -> BaseGeometry:
-    """Everything a vertical column from the ground to ``top_m`` could touch, projected."""
-    parts: list[BaseGeometry] = [footprint_all(scene)]
-    parts += [o.footprint for o in scene.obstacles if o.min_height_m < top_m]
-    if scene.site_mesh is not None:
-        for z in np.arange(1.0, top_m + COLUMN_SLICE_STEP_M, COLUMN_SLICE_STEP_M):
-            parts.append(slice_mesh(scene.site_mesh, float(z)).polygons)
-    return shapely.union_all(parts)
+def column_hazards(scene: Scene, top_m: float, ground_z: float | None = None) -> BaseGeometry:
+    """Everything a vertical column from the ground (``ground_z``, default the building's) to
+    ``top_m`` could touch, projected: the site model's solids, the building's footprint always."""
+    z0 = scene.base_m if ground_z is None else ground_z
+    column = scene.site_model.column_hazards(z0, top_m, scene.plan.min_clearance_m)
+    return shapely.union_all([footprint_all(scene), column])
+
+
+def _clearances(scene: Scene, top_m: float, points: FloatArray) -> FloatArray:
+    """Clearance of each candidate's column from its own ground up (grouped by ground rung)."""
+    ground = scene.site_model.ground_at(points)
+    rung = np.round(ground / COLUMN_GROUND_STEP_M) * COLUMN_GROUND_STEP_M
+    out = np.zeros(len(points))
+    for value in np.unique(rung):
+        sel = rung == value
+        hazards = column_hazards(scene, top_m, float(value) - COLUMN_GROUND_STEP_M / 2)
+        out[sel] = shapely.distance(shapely.points(points[sel]), hazards)
+    return out
 
 
 def choose_takeoff(scene: Scene, top_m: float) -> tuple[FloatArray, str]:
     """The take-off point (local x, y) and a note on how it was chosen."""
-    hazards = column_hazards(scene, top_m)
     need = scene.plan.min_clearance_m + scene.plan.gps_error_m
     if scene.takeoff_xy is not None:
         xy = np.asarray(scene.takeoff_xy, float)
-        clear = float(shapely.distance(shapely.Point(xy), hazards))
+        clear = float(_clearances(scene, top_m, xy[None, :])[0])
         if clear < need:
             raise SiteError(
                 f"the take-off point is {clear:.1f} m from the building or an obstacle; at least {need:.1f} m needed",
@@ -64,7 +73,7 @@ def choose_takeoff(scene: Scene, top_m: float) -> tuple[FloatArray, str]:
         cand = interpolate_closed(pts, s)
         start = int(np.argmin(cand[:, 1] - 1e-3 * cand[:, 0]))
         cand = np.roll(cand, -start, axis=0)
-        clear = np.asarray(shapely.distance(shapely.points(cand), hazards), float)
+        clear = _clearances(scene, top_m, cand)
         score = np.where(clear >= need, np.minimum(clear, COMFORT_CLEARANCE_M), -np.inf)
         best = int(np.argmax(score))
         if np.isfinite(score[best]):

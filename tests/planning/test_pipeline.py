@@ -207,10 +207,11 @@ def test_building_mesh_and_open_site_mesh() -> None:
     trunk = trimesh.creation.cylinder(radius=1.5, height=9)
     trunk.apply_translation([20, -8, 4.5])
     site = trimesh.util.concatenate([ground, neighbour, trunk, building])
-    scene = dataclasses.replace(make_scene([], roof=True), building_mesh=building, site_mesh=site)
+    scene = dataclasses.replace(make_scene([], roof=True), building_mesh=building, site_mesh=site, site_model=None)
     survey = plan_survey(scene)
     _assert_contract(survey)
-    assert any("open section" in n for n in survey.notes)  # the neighbour's missing wall is reported
+    # the neighbour's missing wall needs no closing: the mesh is rasterised, not sliced
+    assert any(s.label == "mesh" for s in scene.site_model.solids)
     walls = [m for m in survey.missions if m.kind is MissionKind.WALL]
     assert walls and all(m.obstacles for m in walls)  # the tree and the neighbour were found in the mesh
     assert evaluate_survey(survey, scene).fraction(3) >= 0.99

@@ -1,0 +1,429 @@
+"""The site model: one occupancy geometry of the whole site that every stage reads.
+
+Everything the site's data shows becomes *solids*, prisms from a bottom (None: the ground) to a
+top in local z:
+
+* the target's levels and the declared obstacles (exact polygons, standing on the ground under
+  them: the lowest ground under the target, as OpenStreetMap's ``height`` counts, the highest
+  under an obstacle, which errs on the safe side);
+* the reconnaissance mesh, *rasterised* instead of sliced: vertical rays (Embree) on a 3 x 3
+  sub-grid of every cell give each cell a conservative column top and, where a true 3-D mesh
+  leaves a gap of at least ``MIN_GAP_M`` (a bridge, an overhang), an elevated interval. A 2.5D
+  DSM (one hit a ray, open at its border, noisy, non-manifold) needs nothing closed, so nothing can
+  fail to close. Mesh vertices are binned into their cells too, so a thin pole is not missed;
+* the terrain: from a DEM GeoTIFF when the site gives one, else the mesh's lowest surface with
+  objects removed by a morphological opening (a DSM's classic ground filter), else flat z = 0.
+
+Raster heights become nested regions on a ``HEIGHT_STEP_M`` ladder (cells above t_k, standing to
+t_k + step), so a cross-section at any height is one polygon and every height is rounded *up*.
+The planner's obstacle maps, the take-off column, the over-the-roof access and the safety check
+(``Survey.solids``) all read these solids: one geometry, not a slice per stage.
+
+The target's own DSM cells are kept (a DSM smears its walls over a cell or two, and a tree crown
+may overhang the wall: all of it must be kept clear of); cells within ``SMEAR_M`` of the
+footprint only count as the *building* (kept ``min_clearance_m`` from) rather than as an
+obstacle (kept the GPS margin from, and occluding the view).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import rasterio.features
+import shapely
+import trimesh
+from affine import Affine
+from scipy import ndimage
+from shapely.geometry.base import BaseGeometry
+
+from missions.site import DemGrid
+from planning.geometry import EMPTY, FloatArray
+
+__all__ = [
+    "CELL_M",
+    "HEIGHT_STEP_M",
+    "SMEAR_M",
+    "Raster",
+    "SiteModel",
+    "Solid",
+    "build_site_model",
+]
+
+CELL_M = 0.5  # raster cell of the mesh and terrain model
+SUBSAMPLES = 3  # vertical rays per cell side (corners, edge midpoints and centre)
+HEIGHT_STEP_M = 0.5  # raster heights are rounded up to this ladder
+OBJECT_MIN_HEIGHT_M = 0.5  # mesh surface this far above the ground is an object, not terrain
+MIN_GAP_M = 3.0  # a free gap under an overhang lower than this is filled (nothing flies through it)
+MODEL_MARGIN_M = 70.0  # the raster reaches this far beyond the target's footprint
+SMEAR_M = 1.5  # the DSM's target walls smear this far outside the footprint
+DTM_WINDOW_MIN_M = 25.0  # the ground filter removes anything not holding a square this wide
+DTM_SMOOTH_M = 3.0
+MESH_GROUND_COVERAGE = 0.8  # a mesh covering less of the modelled area has no ground surface to read
+RING_OUT_M = SMEAR_M + 0.5  # the building's ground is read this far outside its footprint
+
+Kind = Literal["building", "obstacle", "terrain"]
+
+
+@dataclass(frozen=True)
+class Raster:
+    """Values on cell centres ``x0 + j res``, ``y0 + i res`` (row i = y index); NaN = no data."""
+
+    x0: float
+    y0: float
+    res: float
+    z: FloatArray  # (ny, nx)
+
+    def centres(self) -> tuple[FloatArray, FloatArray]:
+        """Cell-centre coordinates as two (ny, nx) arrays."""
+        ny, nx = self.z.shape
+        return np.meshgrid(self.x0 + np.arange(nx) * self.res, self.y0 + np.arange(ny) * self.res)
+
+    def sample(self, xy: FloatArray) -> FloatArray:
+        """Bilinear values at points (N, 2); NaN outside the raster."""
+        pts = np.atleast_2d(np.asarray(xy, float))
+        cols = (pts[:, 0] - self.x0) / self.res
+        rows = (pts[:, 1] - self.y0) / self.res
+        out: FloatArray = ndimage.map_coordinates(
+            np.nan_to_num(self.z, nan=np.nanmin(self.z) if np.isfinite(self.z).any() else 0.0),
+            [rows, cols],
+            order=1,
+            mode="nearest",
+        )
+        ny, nx = self.z.shape
+        outside = (cols < -0.5) | (rows < -0.5) | (cols > nx - 0.5) | (rows > ny - 0.5)
+        out[outside] = np.nan
+        return out
+
+    def region(self, mask: np.ndarray) -> BaseGeometry:
+        """The union of the cells (full squares) where ``mask`` is set, as polygons."""
+        if not mask.any():
+            return EMPTY
+        transform = Affine(self.res, 0.0, self.x0 - self.res / 2, 0.0, self.res, self.y0 - self.res / 2)
+        shapes = rasterio.features.shapes(
+            mask.astype(np.uint8), mask=mask, transform=transform, connectivity=4
+        )
+        polys = [shapely.geometry.shape(geom) for geom, _ in shapes]
+        return shapely.union_all(polys)
+
+
+@dataclass(frozen=True)
+class Solid:
+    """A prism: ``footprint`` from ``bottom_m`` (None: the ground below) up to ``top_m`` (local z)."""
+
+    footprint: BaseGeometry
+    bottom_m: float | None
+    top_m: float
+    kind: Kind
+    label: str = ""
+    target: bool = False  # part of the building being surveyed
+    declared: bool = False  # from the site file's GeoJSON (not the mesh, not the terrain)
+    ground_m: float = 0.0  # the ground it stands on (declared parts)
+
+    def stands_in(self, lo: float, hi: float) -> bool:
+        """Whether the prism meets the heights ``(lo, hi)``."""
+        return self.top_m > lo and (self.bottom_m is None or self.bottom_m < hi)
+
+
+@dataclass(frozen=True)
+class SiteModel:
+    """The solids of the site, its ground, and what they were made from."""
+
+    solids: tuple[Solid, ...]
+    ground: Raster | None  # None: flat ground at z = 0
+    surface: Raster | None  # the mesh's highest surface per cell (for the report)
+    target_zone: BaseGeometry  # footprint grown by SMEAR_M
+    building_base_m: float  # the lowest ground round the target
+    notes: tuple[str, ...] = field(default=())
+
+    def ground_at(self, xy: FloatArray) -> FloatArray:
+        """Ground height (local z) at points (N, 2); 0 without a terrain model or outside it."""
+        pts = np.atleast_2d(np.asarray(xy, float))
+        if self.ground is None:
+            return np.zeros(len(pts))
+        z = self.ground.sample(pts)
+        return np.where(np.isfinite(z), z, self.building_base_m)
+
+    @property
+    def has_terrain(self) -> bool:
+        """Whether the ground is modelled (else it is flat at z = 0 and not a solid)."""
+        return any(s.kind == "terrain" for s in self.solids)
+
+    def standing(self, lo: float, hi: float, kinds: tuple[Kind, ...] | None = None) -> list[Solid]:
+        """The solids meeting heights ``(lo, hi)``, of the given kinds.
+
+        Of a height ladder (nested regions of one raster) only the lowest rung standing is
+        returned: it contains every higher one.
+        """
+        out: list[Solid] = []
+        lowest: dict[tuple[str, str], Solid] = {}
+        for s in self.solids:
+            if not s.stands_in(lo, hi) or (kinds is not None and s.kind not in kinds):
+                continue
+            if s.declared or s.bottom_m is not None:
+                out.append(s)
+                continue
+            key = (s.kind, s.label)
+            if key not in lowest or s.top_m < lowest[key].top_m:
+                lowest[key] = s
+        return out + list(lowest.values())
+
+    def hazards(self, lo: float, hi: float, kinds: tuple[Kind, ...] | None = None) -> BaseGeometry:
+        """Everything standing within ``(lo, hi)``, projected: one geometry."""
+        parts = [s.footprint for s in self.standing(lo, hi, kinds)]
+        return shapely.union_all(parts) if parts else EMPTY
+
+    def column_hazards(self, takeoff_z: float, top_m: float, clearance_m: float) -> BaseGeometry:
+        """What a vertical column from the take-off ground to ``top_m`` must keep clear of.
+
+        Terrain counts from ``clearance_m`` above the take-off ground (the column starts on it).
+        """
+        objects = self.hazards(takeoff_z - clearance_m, top_m + clearance_m, ("building", "obstacle"))
+        terrain = self.hazards(takeoff_z + clearance_m, top_m + clearance_m, ("terrain",))
+        return shapely.union_all([objects, terrain])
+
+    def summary(self) -> list[str]:
+        """What the model holds, for the report."""
+        kinds: dict[str, int] = {}
+        for s in self.solids:
+            kinds[s.kind] = kinds.get(s.kind, 0) + 1
+        lines = [
+            "site model: " + ", ".join(f"{n} {k} solid(s)" for k, n in sorted(kinds.items())),
+            f"building ground (lowest round the footprint): {self.building_base_m:.2f} m",
+        ]
+        if self.ground is not None and np.isfinite(self.ground.z).any():
+            g = self.ground.z[np.isfinite(self.ground.z)]
+            lines.append(
+                f"ground {float(g.min()):.2f} to {float(g.max()):.2f} m over "
+                f"{self.ground.z.shape[1] * self.ground.res:.0f} x {self.ground.z.shape[0] * self.ground.res:.0f} m "
+                f"({self.ground.res:g} m cells)"
+            )
+        else:
+            lines.append("ground: flat at z = 0 (no DEM, no reconnaissance mesh)")
+        tops = [s.top_m for s in self.solids if s.kind == "obstacle"]
+        if tops:
+            lines.append(f"obstacle tops up to {max(tops):.1f} m")
+        return [*lines, *self.notes]
+
+
+# -- building the model -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Columns:
+    """Per cell of the mesh raster: column top (from below), elevated interval (NaN: none), data mask."""
+
+    col_top: FloatArray
+    elev_bottom: FloatArray
+    elev_top: FloatArray
+    lowest: FloatArray  # the lowest surface hit (the ground where the mesh has one)
+    has_data: np.ndarray
+
+
+def _grid_for(bounds: tuple[float, float, float, float]) -> Raster:
+    xmin, ymin, xmax, ymax = bounds
+    nx = int(math.ceil((xmax - xmin) / CELL_M)) + 1
+    ny = int(math.ceil((ymax - ymin) / CELL_M)) + 1
+    return Raster(xmin, ymin, CELL_M, np.zeros((ny, nx)))
+
+
+def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
+    """Cast vertical rays on a sub-grid of every cell and reduce the hits to conservative columns."""
+    ny, nx = grid.z.shape
+    offsets = (np.arange(SUBSAMPLES) / (SUBSAMPLES - 1) - 0.5) * grid.res
+    xs, ys = grid.centres()
+    ox = (xs[:, :, None, None] + offsets[None, None, None, :]).repeat(SUBSAMPLES, axis=2)
+    oy = (ys[:, :, None, None] + offsets[None, None, :, None]).repeat(SUBSAMPLES, axis=3)
+    n_sub = SUBSAMPLES * SUBSAMPLES
+    top_z = float(mesh.bounds[1][2]) + 10.0
+    origins = np.column_stack([ox.ravel(), oy.ravel(), np.full(ox.size, top_z)])
+    directions = np.tile([0.0, 0.0, -1.0], (len(origins), 1))
+    locations, index_ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
+    n_rays = len(origins)
+    z = locations[:, 2] if len(locations) else np.zeros(0)
+    order = np.lexsort((z, index_ray))
+    z, ray = z[order], index_ray[order]
+    count = np.bincount(ray, minlength=n_rays)
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    has = count > 0
+    lowest = np.full(n_rays, np.nan)
+    highest = np.full(n_rays, np.nan)
+    second = np.full(n_rays, np.nan)
+    lowest[has] = z[first[has]]
+    highest[has] = z[first[has] + count[has] - 1]
+    two = count >= 2
+    second[two] = z[first[two] + 1]
+    odd = (count % 2) == 1
+    # the gap under an elevated part: odd counts hit the ground last (gap lowest..second),
+    # even counts have no ground under them (gap from the ground, unknown here, up to lowest)
+    gap_lo = np.where(odd, lowest, -np.inf)
+    gap_hi = np.where(odd, second, lowest)
+    gap_ok = np.where(odd, count >= 3, count >= 2)
+
+    def per_cell(values: FloatArray) -> FloatArray:
+        return values.reshape(ny, nx, n_sub)
+
+    cell_has = per_cell(has.astype(float)).max(axis=2) > 0
+    top = np.nanmax(np.where(per_cell(has.astype(float)) > 0, per_cell(highest), -np.inf), axis=2)
+    low = np.nanmin(np.where(per_cell(has.astype(float)) > 0, per_cell(lowest), np.inf), axis=2)
+    all_gap = per_cell(gap_ok.astype(float)).min(axis=2) > 0
+    g_lo = per_cell(np.where(gap_ok, gap_lo, np.inf)).max(axis=2)
+    g_hi = per_cell(np.where(gap_ok, gap_hi, -np.inf)).min(axis=2)
+    top = _bin_vertices(mesh, grid, np.where(cell_has, top, -np.inf))
+    cell_has |= np.isfinite(top)
+    gap = all_gap & (g_hi - np.maximum(g_lo, low - 1e-9) >= MIN_GAP_M) & np.isfinite(g_lo)
+    col_top = np.where(gap, g_lo, top)
+    return _Columns(
+        col_top=np.where(cell_has, col_top, np.nan),
+        elev_bottom=np.where(gap, g_hi, np.nan),
+        elev_top=np.where(gap, top, np.nan),
+        lowest=np.where(cell_has & np.isfinite(low), low, np.nan),
+        has_data=cell_has,
+    )
+
+
+def _bin_vertices(mesh: trimesh.Trimesh, grid: Raster, top: FloatArray) -> FloatArray:
+    """Raise each cell's top to the highest mesh vertex inside it (poles, spikes between rays)."""
+    v = np.asarray(mesh.vertices, float)
+    ny, nx = top.shape
+    j = np.floor((v[:, 0] - grid.x0) / grid.res + 0.5).astype(int)
+    i = np.floor((v[:, 1] - grid.y0) / grid.res + 0.5).astype(int)
+    ok = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
+    out = top.copy()
+    np.maximum.at(out, (i[ok], j[ok]), v[ok, 2])
+    return out
+
+
+def _ground_from_surface(lowest: FloatArray, size_m: float) -> FloatArray:
+    """A DSM's ground: a grey opening wider than any building, smoothed, never above the surface."""
+    known = np.isfinite(lowest)
+    if not known.any():
+        return np.full(lowest.shape, np.nan)
+    filled = np.where(known, lowest, np.nanmax(lowest))
+    size = max(3, int(round(size_m / CELL_M)) | 1)
+    opened = ndimage.grey_opening(filled, size=(size, size))
+    smooth = ndimage.uniform_filter(opened, size=max(3, int(round(DTM_SMOOTH_M / CELL_M)) | 1))
+    ground = np.minimum(np.minimum(opened, smooth), filled)
+    return np.where(known, ground, np.nan)
+
+
+def _ladder(grid: Raster, values: FloatArray, kind: Kind, label: str) -> list[Solid]:
+    """Nested regions of cells above each rung, each standing to the next rung (heights rounded up)."""
+    finite = np.isfinite(values)
+    if not finite.any():
+        return []
+    lo = math.floor(float(values[finite].min()) / HEIGHT_STEP_M) * HEIGHT_STEP_M
+    hi = float(values[finite].max())
+    out = []
+    rung = lo - HEIGHT_STEP_M
+    while rung < hi:
+        mask = finite & (values > rung)
+        region = grid.region(mask)
+        if not region.is_empty:
+            out.append(Solid(region, None, round(rung + HEIGHT_STEP_M, 3), kind, label))
+        rung += HEIGHT_STEP_M
+    return out
+
+
+def _elevated(grid: Raster, cols: _Columns) -> list[Solid]:
+    """Overhangs: cells with a free gap below, grouped by (bottom rung, top rung), rounded outwards."""
+    has = np.isfinite(cols.elev_bottom)
+    if not has.any():
+        return []
+    b = np.floor(cols.elev_bottom / HEIGHT_STEP_M) * HEIGHT_STEP_M
+    t = np.ceil(cols.elev_top / HEIGHT_STEP_M) * HEIGHT_STEP_M
+    out = []
+    for bottom, top in sorted({(float(x), float(y)) for x, y in zip(b[has], t[has], strict=True)}):
+        mask = has & (b == bottom) & (t == top)
+        out.append(Solid(grid.region(mask), round(bottom, 3), round(top, 3), "obstacle", "mesh overhang"))
+    return out
+
+
+@dataclass(frozen=True)
+class DeclaredPart:
+    """A level or obstacle from the site file: heights above the ground under it."""
+
+    footprint: BaseGeometry
+    min_height_m: float
+    height_m: float
+    label: str
+
+
+def _ring_ground(ground: Raster | None, footprint: BaseGeometry, how: str, fallback: float) -> float:
+    """The lowest or highest ground just outside ``footprint``."""
+    if ground is None:
+        return 0.0
+    ring = footprint.buffer(RING_OUT_M).exterior if isinstance(footprint.buffer(RING_OUT_M), shapely.Polygon) else None
+    if ring is None:
+        ring = shapely.union_all([p.exterior for p in shapely.get_parts(footprint.buffer(RING_OUT_M))])
+    pts = shapely.get_coordinates(shapely.segmentize(ring, ground.res))
+    z = ground.sample(pts)
+    z = z[np.isfinite(z)]
+    if len(z) == 0:
+        return fallback
+    return float(z.min() if how == "min" else z.max())
+
+
+def _prism(part: DeclaredPart, base: float, kind: Kind, target: bool) -> Solid:
+    bottom = base + part.min_height_m if part.min_height_m > 0 else None
+    return Solid(part.footprint, bottom, round(base + part.height_m, 3), kind, part.label, target, True, base)
+
+
+def build_site_model(
+    levels: tuple[DeclaredPart, ...],
+    obstacles: tuple[DeclaredPart, ...],
+    footprint: BaseGeometry,
+    mesh: trimesh.Trimesh | None,
+    dem: DemGrid | None,
+) -> SiteModel:
+    """The site model of a target ``footprint`` with its declared parts, mesh and DEM (all local)."""
+    notes: list[str] = []
+    bounds = footprint.buffer(MODEL_MARGIN_M).bounds
+    grid = _grid_for(bounds)
+    cols = _ray_columns(mesh, grid) if mesh is not None else None
+    ground = _terrain(grid, cols, dem, footprint, notes)
+    base = _ring_ground(ground, footprint, "min", 0.0) if ground is not None else 0.0
+    solids: list[Solid] = [_prism(lv, base, "building", True) for lv in levels]
+    for ob in obstacles:
+        solids.append(_prism(ob, _ring_ground(ground, ob.footprint, "max", base), "obstacle", False))
+    surface = None
+    if cols is not None:
+        g = np.where(np.isfinite(ground.z), ground.z, base) if ground is not None else np.zeros(cols.col_top.shape)
+        is_object = cols.has_data & (cols.col_top > g + OBJECT_MIN_HEIGHT_M)
+        solids += _ladder(grid, np.where(is_object, cols.col_top, np.nan), "obstacle", "mesh")
+        solids += _elevated(grid, cols)
+        surface = Raster(grid.x0, grid.y0, grid.res, np.where(cols.has_data, cols.col_top, np.nan))
+    if ground is not None:
+        terrain_z = ground.z
+        if cols is not None:
+            terrain_z = np.where(
+                cols.has_data & (cols.col_top <= terrain_z + OBJECT_MIN_HEIGHT_M), cols.col_top, terrain_z
+            )
+        solids += _ladder(ground, terrain_z, "terrain", "ground")
+    zone = footprint.buffer(SMEAR_M)
+    return SiteModel(tuple(solids), ground, surface, zone, base, tuple(notes))
+
+
+def _terrain(
+    grid: Raster, cols: _Columns | None, dem: DemGrid | None, footprint: BaseGeometry, notes: list[str]
+) -> Raster | None:
+    """The ground: the DEM where given, else the mesh's lowest surface filtered, else None (flat)."""
+    xs, ys = grid.centres()
+    if dem is not None:
+        g = Raster(dem.x0, dem.y0, dem.res, dem.z).sample(np.column_stack([xs.ravel(), ys.ravel()]))
+        notes.append(f"ground from the DEM ({dem.res:g} m)")
+        return Raster(grid.x0, grid.y0, grid.res, g.reshape(xs.shape))
+    if cols is None:
+        return None
+    if float(cols.has_data.mean()) < MESH_GROUND_COVERAGE:
+        notes.append(
+            f"the reconnaissance mesh covers {100 * float(cols.has_data.mean()):.0f} % of the modelled area: "
+            "no ground surface in it, flat ground at z = 0 assumed"
+        )
+        return None
+    minx, miny, maxx, maxy = footprint.bounds
+    window = max(DTM_WINDOW_MIN_M, 1.5 * max(maxx - minx, maxy - miny))
+    notes.append(f"ground from the mesh's lowest surface (opening {window:.0f} m)")
+    return Raster(grid.x0, grid.y0, grid.res, _ground_from_surface(cols.lowest, window))
