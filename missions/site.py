@@ -799,12 +799,17 @@ def _read_dem(site: SiteFile, frame: LocalFrame) -> DemGrid:
     from scipy import ndimage
 
     filled = np.where(np.isfinite(band), band, np.nanmean(band))
-    z = ndimage.map_coordinates(filled, [np.asarray(rows) - 0.5, np.asarray(cols) - 0.5], order=1, mode="nearest")
-    h, w = band.shape
-    nearest = np.clip(np.round(np.asarray(rows) - 0.5).astype(int), 0, h - 1), np.clip(
-        np.round(np.asarray(cols) - 0.5).astype(int), 0, w - 1
+    z = ndimage.map_coordinates(
+        filled, [np.asarray(rows) - 0.5, np.asarray(cols) - 0.5], order=1, mode="nearest"
     )
-    outside = (np.asarray(cols) < 0) | (np.asarray(rows) < 0) | (np.asarray(cols) > w) | (np.asarray(rows) > h)
+    h, w = band.shape
+    nearest = (
+        np.clip(np.round(np.asarray(rows) - 0.5).astype(int), 0, h - 1),
+        np.clip(np.round(np.asarray(cols) - 0.5).astype(int), 0, w - 1),
+    )
+    outside = (
+        (np.asarray(cols) < 0) | (np.asarray(rows) < 0) | (np.asarray(cols) > w) | (np.asarray(rows) > h)
+    )
     z = np.where(outside | ~np.isfinite(band[nearest]), np.nan, z - frame.altitude_amsl_m)
     grid = z.reshape(xx.shape)
     if not np.isfinite(grid).any():

@@ -37,12 +37,13 @@ from planning.solvers import Selection, paper_photo_count, solve
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff, column_hazards
 from planning.visibility import Candidates, candidates, visibility_matrix
+from planning.freespace import free_candidates, free_space, shrunk_note, tours
+from planning.legs import Legs
+from planning.patches import Patches
 
 __all__ = ["GRID_MARGIN_M", "PlanDetails", "WallPlan", "plan_details", "plan_survey"]
 
 GRID_MARGIN_M = 25.0  # the FMM grid reaches this far beyond the offset loops (room to route around)
-WIDEN_STEP_M = 2.0  # when no detour exists the offset grows by this ("route around the outside")
-MAX_WIDEN_STEPS = 8
 ITEMS_PER_PHOTO = 3
 GAP_VERTICAL_OVERLAP = 0.2  # gap layers: every row is still seen K times, so less layer overlap is needed
 NEAR_WALL_FACTOR = 0.9  # patches short of K views this close (x d) to the path get extra gap layers  # waypoint + gimbal + capture: what one photo costs of the item limit
@@ -121,22 +122,8 @@ def _safe_for_loop(
             )
         ),
     }
-    notes: list[str] = []
-    points = loop.points
-    for step in range(MAX_WIDEN_STEPS + 1):
-        if step:
-            grown = shapely.Polygon(loop.points).buffer((-1 if loop.courtyard else 1) * step * WIDEN_STEP_M)
-            if grown.is_empty or not isinstance(grown, shapely.Polygon):
-                break
-            points = np.asarray(grown.exterior.coords, float)[:-1]
-        safe = safe_loop(points, omap, grid, **kwargs)
-        if safe is not None:
-            if step:
-                notes.append(
-                    f"no detour at {plan.distance_m:.1f} m: routed {step * WIDEN_STEP_M:.0f} m further out"
-                )
-            return safe, notes
-    return None, notes
+    safe = safe_loop(loop.points, omap, grid, **kwargs)
+    return safe, []
 
 
 def _photo_count(scene: Scene, path_length: float) -> int:
@@ -148,134 +135,274 @@ def _photo_count(scene: Scene, path_length: float) -> int:
     return paper_photo_count(path_length, width, plan.k, cap)
 
 
-def _wall_mission(
-    scene: Scene,
-    mid: str,
-    layer: Layer,
-    loop: OffsetLoop,
-    walls: BaseGeometry,
-    omap: ObstacleMap,
-    grid: Callable[[], ClearanceGrid],
-    takeoff: FloatArray,
-    timer: _Timer,
-    near_only_m: float | None = None,
-) -> tuple[MissionResult | None, WallPlan | None, list[str]]:
-    plan = scene.plan
-    dil = 2.0 * plan.gps_error_m
-    safe, notes = _safe_for_loop(scene, loop, omap, grid, walls)
-    timer.lap("safe_path")
-    if safe is None:
-        return None, None, [f"{mid} ({loop.label}) at {layer.altitude_m:.1f} m skipped: no safe path", *notes]
-    notes += list(safe.notes)
+@dataclass(frozen=True)
+class _LayerContext:
+    """What every mission of one layer shares."""
+
+    scene: Scene
+    layer: Layer
+    walls: BaseGeometry
+    omap: ObstacleMap
+    grid: Callable[[], ClearanceGrid]
+    obstacles_grid: Callable[[], ClearanceGrid]
+    takeoff: FloatArray
+    timer: _Timer
+
+
+def _layer_patches(
+    ctx: _LayerContext, loop: OffsetLoop, near_to: FloatArray | None, near_only_m: float | None
+) -> Patches:
+    """The loop's wall patches, less those under the ground (sloped sites) and, for a gap layer,
+    those farther than ``near_only_m`` from ``near_to``."""
+    plan = ctx.scene.plan
     patches = wall_patches(loop.targets, plan.patch_size_m)
-    if near_only_m is not None:
-        near = (
-            shapely.distance(shapely.points(patches.centres), shapely.LinearRing(safe.points)) < near_only_m
-        )
-        if not near.any():
-            return None, None, []
-        patches = Patches(patches.centres[near], patches.normals[near], patches.widths[near])
-    cands = candidates(
-        safe.points, loop.targets, plan.path_sampling_m, plan.max_view_angle_deg, patches, plan.range_m
-    )
-    occluders = shapely.union_all([walls, omap.obstacles])
-    vis = visibility_matrix(
+    keep = np.ones(len(patches), bool)
+    if ctx.scene.site_model.has_terrain and len(patches):
+        ground = ctx.scene.site_model.ground_at(patches.centres + 0.5 * patches.normals)
+        keep &= ground < ctx.layer.resp_hi_m - 0.25
+    if near_only_m is not None and near_to is not None and len(patches):
+        keep &= shapely.distance(shapely.points(patches.centres), shapely.LinearRing(near_to)) < near_only_m
+    return Patches(patches.centres[keep], patches.normals[keep], patches.widths[keep])
+
+
+def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.ndarray:
+    plan, layer = ctx.scene.plan, ctx.layer
+    return visibility_matrix(
         cands,
         patches,
-        occluders,
-        hfov_deg=scene.camera.hfov_deg,
+        shapely.union_all([ctx.walls, ctx.omap.obstacles]),
+        hfov_deg=ctx.scene.camera.hfov_deg,
         model=plan.visibility_model,
         max_range_m=plan.range_m,
         max_incidence_deg=plan.max_incidence_deg,
-        vfov_deg=scene.camera.vfov_deg,
+        vfov_deg=ctx.scene.camera.vfov_deg,
         pitch_deg=layer.gimbal_pitch_deg,
         dz_down_m=layer.dz_down_m,
         dz_up_m=layer.dz_up_m,
     )
-    timer.lap("visibility")
+
+
+def _select(ctx: _LayerContext, cands: Candidates, vis: np.ndarray, path_length_m: float) -> Selection:
+    plan = ctx.scene.plan
     n_head = len(cands.headings) // max(len(cands.positions), 1)
-    sel = solve(
+    return solve(
         plan.solver,
         vis,
         plan.k,
-        n=_photo_count(scene, safe.length_m),
+        n=_photo_count(ctx.scene, path_length_m),
         s_m=cands.s_m,
         pos_index=cands.pos_index,
         n_headings=n_head,
         seed=plan.seed,
         time_limit_s=plan.time_limit_s,
     )
-    notes += list(sel.notes)
-    timer.lap("optimisation")
+
+
+def _served(vis: np.ndarray, k: int) -> int:
+    """How many views the candidates can give the patches, counted up to K each."""
+    return int(np.minimum(vis.sum(axis=0), k).sum()) if vis.size else 0
+
+
+def _access(ctx: _LayerContext, path: FloatArray) -> tuple[FloatArray, float, float | None, list[str]] | None:
+    """The access route to ``path``: at the layer's altitude, else over the roof."""
+    plan = ctx.scene.plan
+    dil = 2.0 * plan.gps_error_m
     access = access_route(
-        takeoff,
-        safe.points,
-        omap,
-        grid,
+        ctx.takeoff,
+        path,
+        ctx.omap,
+        ctx.grid,
         min_clearance_m=plan.min_clearance_m,
         dilation_m=dil,
         saturation_m=dil + plan.min_clearance_m,
     )
-    access_z: float | None = None
-    entered: list[str] = []
-    if access is None:
-        over = access_over_roof(scene, takeoff, safe.points, layer.altitude_m)
-        if over is not None:
-            route_over, s_over, access_z = over
-            access = route_over, s_over
-            at = f"(mission at {layer.altitude_m:.1f} m)"
-            entered = [f"{loop.label}: entered over the roof at {access_z:.1f} m {at}"]
-            notes += entered
-    if access is None:
-        timer.lap("legs")
-        return (
-            None,
-            None,
-            [
-                f"{mid} ({loop.label}) at {layer.altitude_m:.1f} m skipped: no safe route from the take-off point",
-                *notes,
-            ],
-        )
-    route, access_s = access
-    chosen = sel.chosen
-    legs = order_and_legs(
-        safe.points,
-        access_s,
-        cands.s_m[cands.pos_index[chosen]],
-        cands.headings[chosen],
-        chosen,
-        omap,
-        min_clearance_m=plan.min_clearance_m,
-        dilation_m=dil,
-    )
-    timer.lap("legs")
-    counts = vis[chosen].sum(axis=0)
-    seen = tuple(int(vis[it.candidate].sum()) if it.photo else 0 for it in legs.items)
-    result = MissionResult(
+    if access is not None:
+        return access[0], access[1], None, []
+    over = access_over_roof(ctx.scene, ctx.takeoff, path, ctx.layer.altitude_m)
+    if over is None:
+        return None
+    route, s_over, z = over
+    return route, s_over, z, [f"entered over the roof at {z:.1f} m (mission at {ctx.layer.altitude_m:.1f} m)"]
+
+
+def _result(
+    ctx: _LayerContext,
+    mid: str,
+    items: tuple[FlownItem, ...],
+    path: FloatArray,
+    access: tuple[FloatArray, float, float | None, list[str]],
+    vis: np.ndarray,
+    sel: Selection,
+    notes: list[str],
+) -> MissionResult:
+    chosen = np.array([it.candidate for it in items if it.photo], dtype=np.int64)
+    mine = vis[chosen].any(axis=0) if len(chosen) else np.zeros(vis.shape[1], bool)
+    counts = vis[sel.chosen].sum(axis=0)[mine]
+    seen = tuple(int(vis[it.candidate].sum()) if it.photo else 0 for it in items)
+    route, access_s, access_z, _ = access
+    layer = ctx.layer
+    return MissionResult(
         mission_id=mid,
         kind=MissionKind.WALL,
         altitude_m=layer.altitude_m,
         gimbal_pitch_deg=layer.gimbal_pitch_deg,
-        items=legs.items,
+        items=items,
         patches_seen=seen,
-        safe_path=legs.path,
+        safe_path=path,
         access=route,
         access_s_m=access_s,
-        building=omap.building,
-        obstacles=omap.obstacles,
+        building=ctx.omap.building,
+        obstacles=ctx.omap.obstacles,
         patch_counts=counts,
-        patch_seeable=vis.sum(axis=0),
-        k=plan.k,
+        patch_seeable=vis.sum(axis=0)[mine],
+        k=ctx.scene.plan.k,
         deficit_u=sel.deficit_u,
         lower_bound_u=sel.lower_bound_u,
         solver=sel.solver,
         solve_time_s=sel.time_s,
-        stage_times_s=dict(timer.times),
+        stage_times_s=dict(ctx.timer.times),
         notes=tuple([layer.note] if layer.note else []) + tuple(notes),
         access_altitude_m=access_z,
     )
-    wp = WallPlan(layer, loop, omap, safe, cands, patches, vis, sel, legs)
-    return result, wp, entered
+
+
+def _wall_mission(
+    ctx: _LayerContext, mid: str, loop: OffsetLoop, near_only_m: float | None = None
+) -> tuple[list[tuple[MissionResult, WallPlan]], list[str]]:
+    """The missions of one offset loop: the loop itself where it is flyable and serves the walls as
+    well as free space can, else tours through the layer's free space (``planning.freespace``)."""
+    scene, layer, timer = ctx.scene, ctx.layer, ctx.timer
+    plan = scene.plan
+    safe, notes = _safe_for_loop(scene, loop, ctx.omap, ctx.grid, ctx.walls)
+    timer.lap("safe_path")
+    patches = _layer_patches(ctx, loop, safe.points if safe is not None else loop.points, near_only_m)
+    if not len(patches):
+        return [], []
+    loop_vis: np.ndarray | None = None
+    if safe is not None:
+        notes += list(safe.notes)
+        cands = candidates(
+            safe.points, loop.targets, plan.path_sampling_m, plan.max_view_angle_deg, patches, plan.range_m
+        )
+        loop_vis = _visibility(ctx, cands, patches)
+        timer.lap("visibility")
+        if _served(loop_vis, plan.k) < min(plan.k, 10**9) * len(patches):
+            free = _free_plan(ctx, mid, loop, patches, notes)
+            if free is not None and free[2] > _served(loop_vis, plan.k):
+                return free[0], free[1]
+        return _loop_plan(ctx, mid, loop, safe, cands, patches, loop_vis, notes)
+    free = _free_plan(ctx, mid, loop, patches, notes)
+    if free is None:
+        return [], [
+            f"{mid} ({loop.label}) at {layer.altitude_m:.1f} m skipped: no free space in front of its walls"
+        ]
+    return free[0], free[1]
+
+
+def _loop_plan(
+    ctx: _LayerContext,
+    mid: str,
+    loop: OffsetLoop,
+    safe: SafePath,
+    cands: Candidates,
+    patches: Patches,
+    vis: np.ndarray,
+    notes: list[str],
+) -> tuple[list[tuple[MissionResult, WallPlan]], list[str]]:
+    """The paper's plan: poses on the safe loop, flown in arc order from the access point."""
+    plan, layer, timer = ctx.scene.plan, ctx.layer, ctx.timer
+    dil = 2.0 * plan.gps_error_m
+    sel = _select(ctx, cands, vis, safe.length_m)
+    notes = notes + list(sel.notes)
+    timer.lap("optimisation")
+    access = _access(ctx, safe.points)
+    if access is None:
+        timer.lap("legs")
+        return [], [
+            f"{mid} ({loop.label}) at {layer.altitude_m:.1f} m skipped: no safe route from the take-off point",
+            *notes,
+        ]
+    entered = [f"{loop.label}: {n}" for n in access[3]]
+    chosen = sel.chosen
+    legs = order_and_legs(
+        safe.points,
+        access[1],
+        cands.s_m[cands.pos_index[chosen]],
+        cands.headings[chosen],
+        chosen,
+        ctx.omap,
+        min_clearance_m=plan.min_clearance_m,
+        dilation_m=dil,
+    )
+    timer.lap("legs")
+    result = _result(ctx, mid, legs.items, legs.path, access, vis, sel, notes + entered)
+    wp = WallPlan(layer, loop, ctx.omap, safe, cands, patches, vis, sel, legs)
+    return [(result, wp)], entered
+
+
+def _free_plan(
+    ctx: _LayerContext, mid: str, loop: OffsetLoop, patches: Patches, notes: list[str]
+) -> tuple[list[tuple[MissionResult, WallPlan]], list[str], int] | None:
+    """Poses anywhere in free space, toured piece by piece; None when no camera can stand anywhere."""
+    plan, layer, timer = ctx.scene.plan, ctx.layer, ctx.timer
+    dil = 2.0 * plan.gps_error_m
+    space = free_space(ctx.grid(), ctx.obstacles_grid, plan.min_clearance_m, dil)
+    cands, shrunk = free_candidates(
+        space,
+        loop.points,
+        loop.targets,
+        patches,
+        distance_m=plan.distance_m,
+        min_clearance_m=plan.min_clearance_m,
+        step_m=plan.path_sampling_m,
+        max_view_angle_deg=plan.max_view_angle_deg,
+        max_range_m=plan.range_m,
+    )
+    if not len(cands):
+        return None
+    vis = _visibility(ctx, cands, patches)
+    timer.lap("visibility")
+    sel = _select(ctx, cands, vis, float(shapely.LinearRing(loop.points).length))
+    timer.lap("optimisation")
+    chosen = sel.chosen
+    pos_of = cands.pos_index[chosen]
+    found = tours(
+        space,
+        cands.positions[pos_of],
+        cands.headings[chosen],
+        cands.s_m[pos_of],
+        chosen,
+        ctx.omap,
+        min_clearance_m=plan.min_clearance_m,
+        dilation_m=dil,
+    )
+    extra = [
+        f"{mid} ({loop.label}) at {layer.altitude_m:.1f} m: the offset loop is blocked or sees too little; "
+        f"{len(found)} tour(s) through free space"
+    ]
+    note = shrunk_note(shrunk, np.unique(pos_of))
+    if note:
+        extra.append(f"{mid}: {note}")
+    out: list[tuple[MissionResult, WallPlan]] = []
+    skipped = 0
+    for n, tour in enumerate(found):
+        access = _access(ctx, tour.path)
+        if access is None:
+            skipped += 1
+            continue
+        tid = mid + (f"-{chr(97 + n)}" if len(found) > 1 else "")
+        kind = "loop" if tour.closed else "out and back"
+        tnotes = [*notes, *sel.notes, f"{kind} through free space ({len(tour.items)} items)", *access[3]]
+        result = _result(ctx, tid, tour.items, tour.path, access, vis, sel, tnotes)
+        safe = SafePath(tour.path, loop.points, 0, 0.0, ())
+        legs = Legs(tour.items, tour.path)
+        out.append((result, WallPlan(layer, loop, ctx.omap, safe, cands, patches, vis, sel, legs)))
+    timer.lap("legs")
+    if skipped:
+        extra.append(f"{mid}: {skipped} piece(s) of free space unreachable from the take-off point")
+    flown = [it.candidate for r, _ in out for it in r.items if it.photo]
+    served = _served(vis[np.array(flown, dtype=np.int64)], plan.k) if flown else 0
+    return out, extra, served
 
 
 OVER_ROOF_CANDIDATES = 16  # entry points tried, nearest the take-off point first
@@ -442,11 +569,13 @@ def _plan_layer(
     grid = _lazy_grid(omap.hazards, region)
     out: list[tuple[MissionResult, WallPlan]] = []
     closest = math.inf  # closest approach of a path to its wall where some patch lacks views
+    obstacles_grid = _lazy_grid(omap.obstacles, region)
+    ctx = _LayerContext(scene, layer, walls, omap, grid, obstacles_grid, takeoff, timer)
     for oi, loop in enumerate(loops):
         mid = f"wall-{number:02d}" + (f"-{chr(97 + oi)}" if len(loops) > 1 else "")
-        res, wp, skip = _wall_mission(scene, mid, layer, loop, walls, omap, grid, takeoff, timer, near_only_m)
+        got, skip = _wall_mission(ctx, mid, loop, near_only_m)
         notes += skip
-        if res is not None and wp is not None:
+        for res, wp in got:
             out.append((res, wp))
             short = wp.visibility.sum(axis=0) < plan.k
             if short.any():

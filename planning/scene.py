@@ -72,7 +72,9 @@ class Scene:
             else:
                 footprint = shapely.Point(0.0, 0.0).buffer(1.0)
             model = build_site_model(
-                tuple(DeclaredPart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels),
+                tuple(
+                    DeclaredPart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels
+                ),
                 tuple(DeclaredPart(o.footprint, o.min_height_m, o.height_m, o.label) for o in self.obstacles),
                 footprint,
                 self.site_mesh,
@@ -117,7 +119,9 @@ def load_scene(site_path: str | Path) -> Scene:
         site_file=site.source_path,
         frame=geo.frame,
         levels=tuple(
-            Level(s.footprint, s.bottom_m if s.bottom_m is not None else model.building_base_m, s.top_m, s.label)
+            Level(
+                s.footprint, s.bottom_m if s.bottom_m is not None else model.building_base_m, s.top_m, s.label
+            )
             for s in model.solids
             if s.target
         ),

@@ -355,7 +355,11 @@ def _ring_ground(ground: Raster | None, footprint: BaseGeometry, how: str, fallb
     """The lowest or highest ground just outside ``footprint``."""
     if ground is None:
         return 0.0
-    ring = footprint.buffer(RING_OUT_M).exterior if isinstance(footprint.buffer(RING_OUT_M), shapely.Polygon) else None
+    ring = (
+        footprint.buffer(RING_OUT_M).exterior
+        if isinstance(footprint.buffer(RING_OUT_M), shapely.Polygon)
+        else None
+    )
     if ring is None:
         ring = shapely.union_all([p.exterior for p in shapely.get_parts(footprint.buffer(RING_OUT_M))])
     pts = shapely.get_coordinates(shapely.segmentize(ring, ground.res))
@@ -390,7 +394,11 @@ def build_site_model(
         solids.append(_prism(ob, _ring_ground(ground, ob.footprint, "max", base), "obstacle", False))
     surface = None
     if cols is not None:
-        g = np.where(np.isfinite(ground.z), ground.z, base) if ground is not None else np.zeros(cols.col_top.shape)
+        g = (
+            np.where(np.isfinite(ground.z), ground.z, base)
+            if ground is not None
+            else np.zeros(cols.col_top.shape)
+        )
         is_object = cols.has_data & (cols.col_top > g + OBJECT_MIN_HEIGHT_M)
         solids += _ladder(grid, np.where(is_object, cols.col_top, np.nan), "obstacle", "mesh")
         solids += _elevated(grid, cols)

@@ -29,7 +29,7 @@ from planning.geometry import (
 )
 from planning.patches import Patches
 
-__all__ = ["HEADING_STEP_DEG", "Candidates", "candidates", "visibility_matrix"]
+__all__ = ["HEADING_STEP_DEG", "Candidates", "candidates", "pose_fans", "visibility_matrix"]
 
 HEADING_STEP_DEG = 10.0  # heading samples within +-max_view_angle
 PATCH_LIFT_M = 0.02  # sight lines end this far in front of the wall
@@ -68,6 +68,21 @@ def candidates(
     n = max(int(math.floor(total / step_m)), 1)
     s = np.arange(n) * (total / n)
     pos = interpolate_closed(path, s)
+    return pose_fans(pos, s, targets, max_view_angle_deg, patches, max_range_m)
+
+
+def pose_fans(
+    pos: FloatArray,
+    s: FloatArray,
+    targets: Sequence[FloatArray],
+    max_view_angle_deg: float,
+    patches: Patches | None = None,
+    max_range_m: float | None = None,
+) -> Candidates:
+    """Candidate poses at positions ``pos`` (arc positions ``s``): a fan of headings about the
+    direction to the nearest target wall, and a second fan where another wall faces the position
+    from a clearly different direction."""
+    n = len(pos)
     walls = shapely.union_all([shapely.LinearRing(r) for r in targets])
     near = shapely.get_coordinates(shapely.shortest_line(shapely.points(pos), walls))[1::2]
     base = np.arctan2(near[:, 1] - pos[:, 1], near[:, 0] - pos[:, 0])
