@@ -30,7 +30,8 @@ horizontally from every solid whose vertical extent, grown by ``min_clearance_m`
 meets the leg's altitudes (a cylinder of that radius and half-height round every point of the leg:
 the Euclidean clearance is then at least ``min_clearance_m``, vertically too). The ground is a
 solid like any other (``kind`` terrain); only the take-off climb and the final descent, which must
-touch it, are measured against terrain from ``min_clearance_m`` above the take-off ground up.
+touch it, are measured against the terrain only where it rises more than ``min_clearance_m`` above
+the take-off ground.
 
 >>> leg = Leg(0, (-30.0, -14.0, 0.0), (-30.0, -14.0, 5.0), "ground -> takeoff")
 >>> leg.low_m, leg.high_m   # a vertical climb is checked at every height from 0 to 5 m
@@ -191,7 +192,8 @@ def _model_relevance(legs: Sequence[Leg], solids: Sequence[_ModelSolid], survey:
     lows = np.array([leg.low_m for leg in legs])
     highs = np.array([leg.high_m for leg in legs])
     ground = np.array([_ground_leg(leg, survey) for leg in legs])
-    terrain_low = np.where(ground, np.maximum(lows, survey.takeoff.z_m + c), lows)
+    # the take-off column only meets the terrain where it rises more than c above the take-off ground
+    terrain_low = np.where(ground, np.maximum(lows, survey.takeoff.z_m + 2.0 * c), lows)
     tops = np.array([s.top_m for s in solids])
     bottoms = np.array([s.bottom_m for s in solids])
     terrain = np.array([s.terrain for s in solids])

@@ -89,6 +89,7 @@ __all__ = [
 ]
 
 ROUTE_SIMPLIFY_M = 0.05  # safe_path vertices closer than this to a straight line are dropped
+SHORTCUT_MARGIN_M = 0.1  # a shortcut past route vertices keeps min clearance plus this from the site model
 SAME_POINT_M = 0.05  # a route point this close to the vehicle's position is not a new waypoint
 FIRST_TURN_DEG = 180.0  # the heading on the ground is unknown: assume the worst turn
 FACE_LEG_MIN_M = 0.5  # shorter legs do not make PX4 turn to face them
@@ -291,6 +292,7 @@ class _Builder:
         self.takeoff = survey.takeoff
         self.shortcuts = shortcuts
         self._keepout: dict[str, shapely.Geometry] = {}
+        self._shortcut_zones: dict[str, shapely.Geometry] = {}
         self._fence = shapely.Polygon(survey.geofence)
         shapely.prepare(self._fence)
 
@@ -318,6 +320,34 @@ class _Builder:
             return False
         leg = shapely.LineString([a, b]) if a != b else shapely.Point(a)
         return bool(self._fence.covers(leg) and not zone.intersects(leg))
+
+    def _shortcut(self, route: np.ndarray, mission: Mission, z: float | None) -> np.ndarray:
+        """Skip route vertices where the straight leg keeps min clearance from the site model.
+
+        A route along a tour through free space passes every pose of the mission; re-entering a
+        long mission after a battery swap would otherwise spend the item limit on transits. Only
+        with a site model (``Survey.solids``): legacy cross-sections prove nothing off the path.
+        """
+        if len(route) <= 2 or not self.survey.solids:
+            return route
+        height = mission.altitude_m if z is None else z
+        key = f"{height:.3f}"
+        if key not in self._shortcut_zones:
+            zone = keepout_at(self.survey, height, self.survey.plan.min_clearance_m + SHORTCUT_MARGIN_M)
+            shapely.prepare(zone)
+            self._shortcut_zones[key] = zone
+        zone = self._shortcut_zones[key]
+        kept = [0]
+        while kept[-1] < len(route) - 1:
+            i = kept[-1]
+            j = len(route) - 1
+            while j > i + 1:
+                leg = shapely.LineString([route[i], route[j]])
+                if self._fence.covers(leg) and (zone.is_empty or not zone.intersects(leg)):
+                    break
+                j -= 1
+            kept.append(j)
+        return route[kept]
 
     # -- single items
     def transit(self, x: float, y: float, mission: Mission, z: float | None = None) -> FlightItem:
@@ -385,7 +415,7 @@ class _Builder:
         stacked = [np.asarray([start], float), *[np.asarray(p, float).reshape(-1, 2) for p in points]]
         if end is not None:
             stacked.append(np.asarray([end], float))
-        route = _simplify(np.vstack(stacked))
+        route = self._shortcut(_simplify(np.vstack(stacked)), mission, z)
         interior = route[1:-1] if end is not None else route[1:]
         out: list[FlightItem] = []
         last = np.asarray(start, float)

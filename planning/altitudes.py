@@ -23,7 +23,7 @@ from planning.sitemodel import HEIGHT_STEP_M
 __all__ = ["MIN_ALTITUDE_M", "Layer", "band_layers", "dedupe", "height_bands", "plan_layers"]
 
 MIN_ALTITUDE_M = 2.0  # lowest flight altitude above flat ground
-TERRAIN_QUANTILE = 0.75  # the lowest layer clears this share of the ground along its offset line
+TERRAIN_QUANTILE = 0.1  # the lowest layer clears all but this share of the ground along its offset line (robust minimum)
 TERRAIN_MARGIN_M = 0.2
 ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
 MAX_UP_PITCH_DEG = 30.0
@@ -63,9 +63,10 @@ def vertical_clearance_m(scene: Scene) -> float:
 
 def layer_floor_m(scene: Scene) -> float:
     """The lowest wall-layer altitude: 2 m (and min clearance) above flat ground; on modelled
-    terrain, min clearance above the ground the lowest loop mostly flies over (its 75th
-    percentile along the offset line), rounded up to the site model's height step. Where the
-    ground rises higher the terrain blocks the loop and the layer is flown in open stretches."""
+    terrain, min clearance above the lowest ground along the offset line (its 10th percentile, a
+    robust minimum), rounded up to the site model's height step, so the walls on the low side
+    get their lowest rows. Where the ground rises higher the terrain blocks the loop there and
+    the layer is flown in open stretches on the low side (``planning.freespace``)."""
     plan = scene.plan
     flat = max(MIN_ALTITUDE_M, plan.min_clearance_m)
     model = scene.site_model

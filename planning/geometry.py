@@ -18,6 +18,7 @@ __all__ = [
     "FloatArray",
     "as_polygons",
     "closed_arclength",
+    "closed_line",
     "heading_to_compass",
     "interpolate_closed",
     "ring_arrays",
@@ -58,6 +59,12 @@ def closed_arclength(points: FloatArray) -> FloatArray:
     """Arc position of every vertex of a closed loop, plus the total length as the last entry."""
     seg = np.linalg.norm(np.diff(np.vstack([points, points[:1]]), axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def closed_line(points: FloatArray) -> shapely.LineString:
+    """A closed polyline through ``points`` (back to the first), for any number of points >= 1."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    return shapely.LineString(np.vstack([pts, pts[:1]])) if len(pts) > 1 else shapely.LineString([pts[0], pts[0]])
 
 
 def interpolate_closed(points: FloatArray, s: npt.ArrayLike) -> FloatArray:

@@ -25,7 +25,7 @@ from missions.model import MissionKind, Survey
 from planning.altitudes import Layer, band_layers, height_bands, vertical_clearance_m
 from planning.boundary import building_at, footprint_all
 from planning.fmm import ClearanceGrid, make_grid
-from planning.geometry import FloatArray, closed_arclength, interpolate_closed
+from planning.geometry import FloatArray, closed_arclength, closed_line, interpolate_closed
 from planning.legs import FlownItem, Legs, access_route, leg_is_clear, order_and_legs
 from planning.obstacles import ObstacleMap, obstacle_map
 from planning.offset import OffsetLoop, offset_loops
@@ -161,7 +161,7 @@ def _layer_patches(
         ground = ctx.scene.site_model.ground_at(patches.centres + 0.5 * patches.normals)
         keep &= ground < ctx.layer.resp_hi_m - 0.25
     if near_only_m is not None and near_to is not None and len(patches):
-        keep &= shapely.distance(shapely.points(patches.centres), shapely.LinearRing(near_to)) < near_only_m
+        keep &= shapely.distance(shapely.points(patches.centres), closed_line(near_to)) < near_only_m
     return Patches(patches.centres[keep], patches.normals[keep], patches.widths[keep])
 
 
@@ -580,7 +580,7 @@ def _plan_layer(
             short = wp.visibility.sum(axis=0) < plan.k
             if short.any():
                 dist = shapely.distance(
-                    shapely.points(wp.patches.centres[short]), shapely.LinearRing(wp.safe.points)
+                    shapely.points(wp.patches.centres[short]), closed_line(wp.safe.points)
                 )
                 closest = min(closest, float(np.min(dist)))
     return out, notes, closest

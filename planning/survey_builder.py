@@ -21,7 +21,7 @@ from missions.model import (
     Survey,
     TakeoffPoint,
 )
-from planning.geometry import FloatArray, as_polygons, heading_to_compass, segment_clearance
+from planning.geometry import FloatArray, as_polygons, closed_arclength, heading_to_compass, segment_clearance
 from planning.legs import FlownItem
 from planning.scene import Scene
 
@@ -186,7 +186,7 @@ def build_mission(result: MissionResult, scene: Scene, takeoff_z: float) -> Miss
         min_clearance_wall_m=_min_clear([*chains, leg_chain], True, result.building),
         min_clearance_obstacle_m=_min_clear([*chains, leg_chain], True, result.obstacles),
         path_length_m=round(
-            float(shapely.LinearRing(result.safe_path).length) if len(result.safe_path) >= 3 else 0.0, 3
+            float(closed_arclength(result.safe_path)[-1]) if len(result.safe_path) >= 2 else 0.0, 3
         ),
         estimated_time_s=round(_estimated_time(result, scene), 2),
         solver=result.solver,

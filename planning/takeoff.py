@@ -35,14 +35,23 @@ def column_hazards(scene: Scene, top_m: float, ground_z: float | None = None) ->
 
 
 def _clearances(scene: Scene, top_m: float, points: FloatArray) -> FloatArray:
-    """Clearance of each candidate's column from its own ground up (grouped by ground rung)."""
-    ground = scene.site_model.ground_at(points)
+    """Clearance of each candidate's column from its own ground up (grouped by ground rung), the
+    terrain's credited with the GPS error: the operator stands the vehicle on the spot, and the
+    ground beside it only needs min clearance, where a tree or a wall needs the GPS margin too."""
+    model = scene.site_model
+    c = scene.plan.min_clearance_m
+    ground = model.ground_at(points)
     rung = np.round(ground / COLUMN_GROUND_STEP_M) * COLUMN_GROUND_STEP_M
     out = np.zeros(len(points))
+    objects = shapely.union_all(
+        [footprint_all(scene), model.hazards(float(np.min(rung)) - 1.0 - c, top_m + c, ("building", "obstacle"))]
+    )
     for value in np.unique(rung):
         sel = rung == value
-        hazards = column_hazards(scene, top_m, float(value) - COLUMN_GROUND_STEP_M / 2)
-        out[sel] = shapely.distance(shapely.points(points[sel]), hazards)
+        terrain = model.hazards(float(value) - COLUMN_GROUND_STEP_M / 2 + c, top_m + c, ("terrain",))
+        pts = shapely.points(points[sel])
+        to_terrain = shapely.distance(pts, terrain) + scene.plan.gps_error_m if not terrain.is_empty else np.inf
+        out[sel] = np.minimum(shapely.distance(pts, objects), to_terrain)
     return out
 
 
