@@ -361,11 +361,11 @@ def write_obj(path: Path, grid: Grid, z: np.ndarray, offset: tuple[float, float,
 
 def write_dem(path: Path, grid: Grid, ground: GroundFn, crs: str) -> None:
     import rasterio
-    from rasterio.transform import from_origin
+    from rasterio import Affine
 
     gx, gy = np.meshgrid(grid.x, grid.y[::-1])  # north-up rows
     dem = ground(gx, gy).astype("float32")
-    transform = from_origin(grid.x[0] - grid.res / 2, grid.y[-1] + grid.res / 2, grid.res, grid.res)
+    transform = Affine(grid.res, 0.0, grid.x[0] - grid.res / 2, 0.0, -grid.res, grid.y[-1] + grid.res / 2)
     with rasterio.open(
         path,
         "w",

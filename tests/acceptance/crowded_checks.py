@@ -160,7 +160,8 @@ def _dem_sampler(path: Path, site_fwd: Transformer, origin_alt: float):
         x, y = np.asarray(x, float), np.asarray(y, float)
         lon, lat = local_to_wgs.transform(x.ravel(), y.ravel())
         ex, ey = wgs_to_dem.transform(lon, lat)
-        col, row = inv * (np.asarray(ex), np.asarray(ey))
+        ex, ey = np.asarray(ex), np.asarray(ey)
+        col, row = inv.a * ex + inv.b * ey + inv.c, inv.d * ex + inv.e * ey + inv.f
         z = map_coordinates(data, [np.asarray(row) - 0.5, np.asarray(col) - 0.5], order=1, mode="nearest")
         return z.reshape(x.shape) - origin_alt
 
@@ -288,13 +289,21 @@ def ground_z(site: Site, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(z), 0.0, z)
 
 
-def solid_distance(s: Solid, p: np.ndarray) -> np.ndarray:
-    """Euclidean distance from points (N, 3) to a vertical prism (0 inside)."""
-    pts = shapely.points(p[:, :2])
-    dh = shapely.distance(s.geom, pts)
-    dh = np.where(shapely.contains_xy(s.geom, p[:, 0], p[:, 1]), 0.0, dh)
+def solid_distance(s: Solid, p: np.ndarray, cap: np.ndarray | float = np.inf) -> np.ndarray:
+    """Euclidean distance from points (N, 3) to a vertical prism (0 inside); exact below ``cap``
+    (points whose bounding-box distance is already >= cap get that lower bound instead)."""
+    x0, y0, x1, y1 = s.geom.bounds
+    bx = np.maximum.reduce([x0 - p[:, 0], p[:, 0] - x1, np.zeros(len(p))])
+    by = np.maximum.reduce([y0 - p[:, 1], p[:, 1] - y1, np.zeros(len(p))])
     dz = np.maximum.reduce([np.zeros(len(p)), p[:, 2] - s.zmax, s.zmin - p[:, 2]])
-    return np.hypot(dh, dz)
+    d = np.sqrt(bx**2 + by**2 + dz**2)
+    todo = np.flatnonzero(d < cap)
+    if len(todo):
+        q = p[todo]
+        dh = shapely.distance(s.geom, shapely.points(q[:, :2]))
+        dh = np.where(shapely.contains_xy(s.geom, q[:, 0], q[:, 1]), 0.0, dh)
+        d[todo] = np.hypot(dh, dz[todo])
+    return d
 
 
 def _extrude(s: Solid, floor: float) -> list[trimesh.Trimesh]:
@@ -405,7 +414,7 @@ class Judge:
             d = np.where(inside, 0.0, d)
             best, what = np.minimum(best, d), np.where(d < best, "mesh", what)
         for s in site.solids:
-            d = solid_distance(s, p)
+            d = solid_distance(s, p, best)
             what = np.where(d < best, s.name, what)
             best = np.minimum(best, d)
         return best, list(what)
@@ -443,7 +452,7 @@ class Judge:
         """Points at least need_m from the mesh and every declared solid, and not under the mesh."""
         ok = np.ones(len(p), bool)
         for s in self.site.solids:
-            ok &= solid_distance(s, p) >= need_m
+            ok &= solid_distance(s, p, need_m) >= need_m
         if self.site.mesh is not None and ok.any():
             idx = np.flatnonzero(ok)
             d = self.mesh_distance(p[idx], need_m)
@@ -663,6 +672,12 @@ def wall_samples(judge: Judge, step: float = 1.0) -> Samples:
         if math.isfinite(s.zmin):
             inside &= probe[:, 2] > s.zmin
         keep &= ~(inside & (li_arr != j))
+    pts_xy = shapely.points(p[:, :2])
+    for j, s in enumerate(site.levels):  # a wall two levels share counts once (for the first)
+        on = (shapely.distance(s.geom.boundary, pts_xy) < 0.05) & (p[:, 2] < s.zmax)
+        if math.isfinite(s.zmin):
+            on &= p[:, 2] > s.zmin
+        keep &= ~(on & (li_arr > j))
     for s in site.obstacles:  # a declared neighbour against the wall covers it
         inside = shapely.contains_xy(s.geom.buffer(0.3), probe[:, 0], probe[:, 1]) & (probe[:, 2] < s.zmax)
         if math.isfinite(s.zmin):
