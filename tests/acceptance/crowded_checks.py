@@ -8,10 +8,12 @@ DEM are read here with yaml, shapely, pyproj, trimesh and rasterio, and the flow
   photo legs, the flight to the land point and the descent) is sampled every metre and every
   0.1 m where it comes within ``min_clearance_m + 0.6`` of anything; the distance is Euclidean to
   the mesh's triangles (``trimesh.proximity.closest_point``; a sample under the surface counts 0)
-  and to every declared building level and obstacle. Only the take-off and landing columns may
-  touch the ground at their foot: there, the flat ground within ``min_clearance_m`` of the foot
-  is not counted. Altitudes are relative to the ground at the take-off point (frame 3), which is
-  taken from the DEM or the mesh, not from the plan;
+  and to every declared building level and obstacle (and the DEM's ground, by the height above
+  it times the cosine of its slope). Only the take-off and landing columns may touch the ground
+  at their foot: there, the ground within ``min_clearance_m`` + 0.5 m of the foot that is no
+  steeper than 50 deg and nowhere ``min_clearance_m`` above the foot is not counted (walls,
+  crowns and embankments next to the column are). Altitudes are relative to the ground at the
+  take-off point (frame 3), which is taken from the DEM or the mesh, not from the plan;
 * the **geofence** of each .plan (inclusion polygons) and the site's ``drone.max_altitude_m``;
 * **wall coverage**: wall samples on a ~1 m grid on every level's outline from the local ground
   (DEM, else the lowest mesh surface 0.5-2 m out) up to the level's top, less what lies inside
@@ -400,7 +402,7 @@ class Judge:
     ) -> tuple[np.ndarray, list]:
         """Distance of each point to everything (mesh and declared solids) and what is nearest.
 
-        ``carve`` (x, y, ground z): the flat ground within min_clearance of a take-off or landing
+        ``carve`` (x, y, ground z): the ground within reach of a take-off or landing
         foot does not count (the column starts on it)."""
         site = self.site
         best = np.full(len(p), np.inf)
@@ -417,7 +419,21 @@ class Judge:
             d = solid_distance(s, p, best)
             what = np.where(d < best, s.name, what)
             best = np.minimum(best, d)
+        if site.dem is not None and carve is None and len(p):
+            d = self.dem_distance(p)
+            what = np.where(d < best, "dem", what)
+            best = np.minimum(best, d)
         return best, list(what)
+
+    def dem_distance(self, p: np.ndarray) -> np.ndarray:
+        """Distance to the DEM's ground: the height above it times the cosine of the local slope
+        (exact for a plane; 0 below the ground)."""
+        dem = self.site.dem
+        assert dem is not None
+        g = dem(p[:, 0], p[:, 1])
+        gx = (dem(p[:, 0] + 0.5, p[:, 1]) - dem(p[:, 0] - 0.5, p[:, 1])) / 1.0
+        gy = (dem(p[:, 0], p[:, 1] + 0.5) - dem(p[:, 0], p[:, 1] - 0.5)) / 1.0
+        return np.maximum(p[:, 2] - g, 0.0) / np.sqrt(1.0 + gx**2 + gy**2)
 
     def _carved(self, carve: tuple[float, float, float]) -> trimesh.Trimesh:
         key = ("carved", round(carve[0], 2), round(carve[1], 2))
@@ -428,8 +444,10 @@ class Judge:
             tri = m.triangles
             r = self.site.min_clearance_m + 0.5
             near = np.hypot(tri[:, :, 0] - carve[0], tri[:, :, 1] - carve[1]).min(axis=1) <= r
-            flat = np.abs(tri[:, :, 2] - carve[2]).max(axis=1) <= 0.5
-            cache[key] = trimesh.Trimesh(m.vertices, m.faces[~(near & flat)], process=False)
+            # ground the column stands on: no steeper than 50 deg, nowhere c above the foot
+            low = tri[:, :, 2].max(axis=1) <= carve[2] + self.site.min_clearance_m
+            ground = np.abs(m.face_normals[:, 2]) >= math.cos(math.radians(50.0))
+            cache[key] = trimesh.Trimesh(m.vertices, m.faces[~(near & low & ground)], process=False)
         return cache[key]
 
     def _below_surface(self, p: np.ndarray, carve: tuple[float, float, float] | None) -> np.ndarray:
@@ -458,6 +476,9 @@ class Judge:
             d = self.mesh_distance(p[idx], need_m)
             below = self._below_surface(p[idx], None)
             ok[idx] = (d >= need_m) & ~below
+        if self.site.dem is not None and ok.any():
+            idx = np.flatnonzero(ok)
+            ok[idx] = self.dem_distance(p[idx]) >= need_m
         return ok
 
     # -- line of sight -------------------------------------------------------------------------
@@ -821,8 +842,6 @@ def possible_views(judge: Judge, samples: Samples, step_deg: float = 30.0) -> np
             break
         cam = samples.xyz[owner[todo]] + u[todo] * site.distance_m * fct
         ok = cam[:, 2] <= ceiling
-        if site.dem is not None:
-            ok &= cam[:, 2] >= site.dem(cam[:, 0], cam[:, 1]) + c
         idx = np.flatnonzero(ok)
         if len(idx):
             free = judge.is_free(cam[idx], c)
