@@ -4,7 +4,7 @@ OUT_DIR is what ``archcapture plan SITE_YAML -o OUT_DIR`` wrote. Prints every fi
 independent check (tests/acceptance/crowded_checks.py): clearance per flight, legs under
 min_clearance_m, geofence and altitude, wall share seen by >= K, the bound and the share of it,
 roof per level, the baseline's photos and coverage. Exit 0 when the issue-9 thresholds hold,
-1 when any fails (the figures are printed either way).
+1 when any fails (the figures are printed either way), 2 for a missing or unreadable input.
 """
 
 from __future__ import annotations
@@ -44,8 +44,16 @@ def main(argv: list[str]) -> int:
     if len(argv) != 2:
         print(__doc__.splitlines()[0], file=sys.stderr)
         return 2
+    site_yaml, out = Path(argv[0]), Path(argv[1])
+    if not site_yaml.is_file() or not out.is_dir():
+        print(f"judge.py: error: {site_yaml if not site_yaml.is_file() else out}: not found", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
-    verdict = checks.judge_plan(Path(argv[0]), Path(argv[1]))
+    try:
+        verdict = checks.judge_plan(site_yaml, out)
+    except (KeyError, FileNotFoundError, ValueError) as exc:
+        print(f"judge.py: error: {site_yaml}: cannot judge: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
     print(checks.format_verdict(verdict))
     bad = failures(verdict)
     print(f"  judged in {time.perf_counter() - t0:.1f} s")
