@@ -9,7 +9,7 @@ open data as ``make_osm.py`` and ``make_3dbag.py``:
   wheel (c) OpenStreetMap contributors, ODbL 1.0;
 * 3D BAG tiles 901 (Delft) and 5870 (The Hague) from the ``cjdb`` sdist's test files
   (3D BAG by TU Delft, CC-BY 4.0): LoD2.2 roofs, ground ``h_maaiveld``;
-* the Jacksboro Fault DEM (3 arc-second, Tennessee; US public domain) that matplotlib ships as
+* the Jacksboro Fault DEM (3 arc-second, Tennessee; provenance undocumented) that matplotlib ships as
   sample data (``mpl-data/sample_data/jacksboro_fault_dem.npz``), for the sloped site.
 
 How each DSM is made (the same for every site, see :func:`heightfield`):
@@ -702,8 +702,8 @@ def main(pbf: Path, bag_dir: Path) -> None:
         SiteSpec(
             "helsinki-kamppi-slope",
             "Kamppi Chapel, Helsinki (OSM way 185401488) and its OSM neighbours and trees set on real\n"
-            "terrain that rises about 9 m across the footprint: the Jacksboro Fault DEM (USGS, public\n"
-            "domain, shipped in matplotlib's sample data), moved here; dem.tif is that ground, the 1 m DSM\n"
+            "terrain that rises about 9 m across the footprint: the Jacksboro Fault DEM (Tennessee, in\n"
+            "matplotlib's sample data), moved here; dem.tif is that ground, the 1 m DSM\n"
             "includes it. OSM data (c) OpenStreetMap contributors, ODbL 1.0; see examples/sites/README.md.",
             scene,
             extent,

@@ -1,6 +1,6 @@
 # Kamppi Chapel, Helsinki (OSM way 185401488) and its OSM neighbours and trees set on real
-# terrain that rises about 9 m across the footprint: the Jacksboro Fault DEM (USGS, public
-# domain, shipped in matplotlib's sample data), moved here; dem.tif is that ground, the 1 m DSM
+# terrain that rises about 9 m across the footprint: the Jacksboro Fault DEM (Tennessee, in
+# matplotlib's sample data), moved here; dem.tif is that ground, the 1 m DSM
 # includes it. OSM data (c) OpenStreetMap contributors, ODbL 1.0; see examples/sites/README.md.
 name: helsinki-kamppi-slope
 origin: {lat: 60.16944441, lon: 24.93592682, alt: 14.773}  # the building's lowest ground point; heights are above it
