@@ -16,14 +16,26 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from planning.boundary import footprint_all
+from planning.boundary import building_at, footprint_all
 from planning.scene import Scene
-from planning.sitemodel import HEIGHT_STEP_M
+from planning.sitemodel import TERRAIN_STEP_M
 
-__all__ = ["MIN_ALTITUDE_M", "Layer", "band_layers", "dedupe", "height_bands", "plan_layers"]
+__all__ = [
+    "MIN_ALTITUDE_M",
+    "Layer",
+    "band_layers",
+    "dedupe",
+    "height_bands",
+    "layer_floor_m",
+    "plan_layers",
+    "terrain_layers",
+]
 
 MIN_ALTITUDE_M = 2.0  # lowest flight altitude above flat ground
-TERRAIN_QUANTILE = 0.1  # the lowest layer clears all but this share of the ground along its offset line (robust minimum)
+TERRAIN_QUANTILE = 0.25  # on a slope the lowest layer clears the ground over all but this share of its line
+TERRAIN_LOW_QUANTILE, TERRAIN_HIGH_QUANTILE = 0.1, 0.9
+GROUND_PROBE_OUT_M = 0.5  # a wall's ground is read this far outside it
+TERRAIN_MILD_M = 1.5  # ground varying less than this along the line: the lowest layer clears nearly all of it
 TERRAIN_MARGIN_M = 0.2
 ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
 MAX_UP_PITCH_DEG = 30.0
@@ -63,9 +75,9 @@ def vertical_clearance_m(scene: Scene) -> float:
 
 def layer_floor_m(scene: Scene) -> float:
     """The lowest wall-layer altitude: 2 m (and min clearance) above flat ground; on modelled
-    terrain, min clearance above the lowest ground along the offset line (its 10th percentile, a
-    robust minimum), rounded up to the site model's height step, so the walls on the low side
-    get their lowest rows. Where the ground rises higher the terrain blocks the loop there and
+    terrain, min clearance above the ground along the offset line (on gently varying ground
+    above nearly all of it, its 90th percentile; on a slope above its lower quartile, so the walls
+    on the low side get their lowest rows), at the terrain ladder's rung above it. Where the ground rises higher the terrain blocks the loop there and
     the layer is flown in open stretches on the low side (``planning.freespace``)."""
     plan = scene.plan
     flat = max(MIN_ALTITUDE_M, plan.min_clearance_m)
@@ -74,8 +86,11 @@ def layer_floor_m(scene: Scene) -> float:
         return scene.base_m + flat
     ring = footprint_all(scene).buffer(plan.distance_m)
     pts = shapely.get_coordinates(shapely.segmentize(shapely.boundary(ring), 1.0))
-    ground = float(np.quantile(model.ground_at(pts), TERRAIN_QUANTILE))
-    return max(scene.base_m + flat, ground + plan.min_clearance_m + HEIGHT_STEP_M + TERRAIN_MARGIN_M)
+    along = model.ground_at(pts)
+    low, high = np.quantile(along, [TERRAIN_LOW_QUANTILE, TERRAIN_HIGH_QUANTILE])
+    ground = float(high if high - low <= TERRAIN_MILD_M else np.quantile(along, TERRAIN_QUANTILE))
+    rung = math.ceil(ground / TERRAIN_STEP_M - 1e-9) * TERRAIN_STEP_M
+    return max(scene.base_m + flat, rung + plan.min_clearance_m + TERRAIN_MARGIN_M)
 
 
 def height_bands(scene: Scene) -> list[tuple[float, float]]:
@@ -183,3 +198,54 @@ def plan_layers(scene: Scene) -> list[Layer]:
         [layer for lo, hi in height_bands(scene) for layer in band_layers(scene, lo, hi)],
         scene.plan.distance_m,
     )
+
+
+TERRAIN_LAYER_MARGIN_M = 1.5  # a terrain layer flies min clearance plus this over the lowest ground it serves
+FLY_OVER_MARGIN_M = 0.5  # a layer flies over ground up to min clearance plus this below it (the terrain
+# ladder's rung, the obstacle map's margin); it serves walls standing on ground up to there
+
+
+def terrain_layers(scene: Scene, lo: float, hi: float, layers: list[Layer]) -> list[tuple[Layer, tuple[float, float]]]:
+    """Extra layers that follow the building's own ground where it rises (wall layers follow it).
+
+    A wall standing on ground ``g`` is served by the band's first layer flying at least min
+    clearance + ``FLY_OVER_MARGIN_M`` over ``g``, which answers for its rows from the ground up.
+    Where no layer flies there, or the first that does is more than one layer step higher, the
+    walls get a layer of their own, ``TERRAIN_LAYER_MARGIN_M`` over min clearance above the lowest
+    such ground, serving the walls on the ground it flies over. Returns each such layer with the
+    window of ground it serves.
+    """
+    model, plan = scene.site_model, scene.plan
+    if not model.has_terrain or not layers:
+        return []
+    walls = building_at(scene, 0.5 * (lo + hi))
+    if walls.is_empty:
+        return []
+    outline = shapely.boundary(walls.buffer(GROUND_PROBE_OUT_M))
+    pts = shapely.get_coordinates(shapely.segmentize(outline, 1.0))
+    ground = np.sort(model.ground_at(pts))
+    ground = ground[ground < hi - 1.0]  # walls with at least a metre above their ground
+    d = plan.distance_m
+    step = max(2.0 * d * math.tan(math.radians(scene.camera.vfov_deg) / 2.0) * (1.0 - plan.vertical_overlap), 0.25)
+    need = plan.min_clearance_m + TERRAIN_LAYER_MARGIN_M
+    over = plan.min_clearance_m + FLY_OVER_MARGIN_M  # the least height over the ground a layer can fly
+    alts = np.array([lay.altitude_m for lay in layers])
+    out: list[tuple[Layer, tuple[float, float]]] = []
+    k = 0
+    while k < len(ground):
+        g = float(ground[k])
+        flyable = alts[alts >= g + over]
+        if len(flyable) and flyable.min() <= g + over + step:
+            k += 1
+            continue
+        alt = math.ceil((g + need) / TERRAIN_STEP_M) * TERRAIN_STEP_M
+        if alt > scene.drone.max_altitude_m:
+            break
+        window = (g - 1e-6, alt - over)
+        resp_hi = min(hi - min(plan.patch_size_m, hi - lo) / 2.0, alt + 0.5 * step)
+        pitch = _pitch_towards(alt, 0.5 * (g + resp_hi), d)
+        slice_z = float(np.clip(alt, lo + 0.05, hi - 0.05))
+        layer = Layer(float(alt), slice_z, lo, hi, pitch, g, float(resp_hi), "terrain layer")
+        out.append((layer, window))
+        k = int(np.searchsorted(ground, window[1]))
+    return out

@@ -18,7 +18,9 @@ from shapely.geometry.base import BaseGeometry
 from planning.geometry import EMPTY, as_polygons
 from planning.scene import Scene
 
-__all__ = ["MeshSlice", "building_at", "clearance_building_at", "footprint_all", "slice_mesh"]
+__all__ = ["MeshSlice", "building_at", "clearance_building_at", "footprint_all", "roof_surfaces", "slice_mesh"]
+
+ROOF_STEP_M = 0.25  # levels whose tops differ less than this share one roof surface
 
 OPEN_WALL_HALF_WIDTH_M = 0.25  # open (unclosable) section lines become walls this thick
 SNAP_DECIMALS = 5  # section end points are rounded to 10 um before they are joined
@@ -127,3 +129,23 @@ def clearance_building_at(scene: Scene, altitude: float, vertical_clearance: flo
     if not zs:
         return EMPTY
     return _clean(shapely.union_all([slice_mesh(scene.building_mesh, float(z)).polygons for z in zs]))
+
+
+def roof_surfaces(scene: Scene) -> list[tuple[float, BaseGeometry]]:
+    """Every roof surface, highest first: (top, the part of the levels with that top that no higher
+    level covers) -- the top roof, set-back terraces and lower wings alike. A building given as a
+    mesh has one: its whole footprint at its top."""
+    if not scene.levels:
+        return [(scene.building_top_m, footprint_all(scene))]
+    tops = sorted({round(lv.height_m / ROOF_STEP_M) * ROOF_STEP_M for lv in scene.levels}, reverse=True)
+    out: list[tuple[float, BaseGeometry]] = []
+    for top in tops:
+        mine = [lv for lv in scene.levels if abs(lv.height_m - top) <= ROOF_STEP_M / 2 + 1e-9]
+        higher = [lv.footprint for lv in scene.levels if lv.height_m > top + ROOF_STEP_M / 2]
+        exposed = shapely.union_all([lv.footprint for lv in mine])
+        if higher:
+            exposed = exposed.difference(shapely.union_all(higher))
+        exposed = _clean(exposed)
+        if not exposed.is_empty and exposed.area > MIN_HOLE_AREA_M2 / 4:
+            out.append((max(lv.height_m for lv in mine), exposed))
+    return out

@@ -38,7 +38,7 @@ from planning.patches import Patches
 from planning.safe_path import simplify_safe
 from planning.visibility import Candidates, pose_fans
 
-__all__ = ["FreeSpace", "Tour", "free_candidates", "free_space", "shrunk_note", "tours"]
+__all__ = ["FreeSpace", "Tour", "free_candidates", "free_space", "normal_depths", "shrunk_note", "tour_through", "tours"]
 
 NORMAL_STEP_M = 0.5  # distances along a patch normal tried, nearest distance_m first
 FAR_EXTRA_M = 4.0  # ... up to this much farther than distance_m
@@ -80,6 +80,20 @@ def _cells(grid: ClearanceGrid, pts: FloatArray) -> tuple[np.ndarray, np.ndarray
     j = np.clip(np.round((pts[..., 0] - grid.x0) / grid.res).astype(int), 0, nx - 1)
     i = np.clip(np.round((pts[..., 1] - grid.y0) / grid.res).astype(int), 0, ny - 1)
     return i, j
+
+
+def normal_depths(space: FreeSpace, patches: Patches, distance_m: float, min_clearance_m: float) -> FloatArray:
+    """Per patch, how far out along its normal the free point nearest ``distance_m`` lies (inf: none).
+
+    A gap layer (flown because some wall is only seen from close by) photographs the patches whose
+    depth is short of the nominal distance.
+    """
+    pts = _normal_points(patches, distance_m, min_clearance_m)
+    pi, pj = _cells(space.grid, pts)
+    free = space.free[pi, pj]
+    first = np.argmax(free, axis=1)
+    depth = np.hypot(*(pts[np.arange(len(patches)), first] - patches.centres).T)
+    return np.where(free.any(axis=1), depth, np.inf)
 
 
 def free_candidates(
@@ -189,7 +203,7 @@ def tours(
     for label in sorted(set(piece.tolist())):
         sel = np.flatnonzero(piece == label)
         sel = sel[np.lexsort((headings[sel], arcs[sel]))]
-        tour = _tour(
+        tour = tour_through(
             space.grid, positions[sel], headings[sel], candidates[sel], omap, min_clearance_m, dilation_m
         )
         if tour is not None:
@@ -197,7 +211,7 @@ def tours(
     return out
 
 
-def _tour(
+def tour_through(
     grid: ClearanceGrid,
     pos: FloatArray,
     head: FloatArray,
@@ -206,6 +220,8 @@ def _tour(
     min_clearance_m: float,
     dil: float,
 ) -> Tour | None:
+    """A tour through poses in the given order: a loop, or an open stretch flown out and back
+    (cut at its longest link when that is more than half the loop); None if two cannot be joined."""
     n = len(pos)
     if n == 1:  # a lone pose: a stub of a path to stand on (1 cm, inside its free cell)
         stub = np.vstack([pos[0], pos[0] + [0.01, 0.0]])

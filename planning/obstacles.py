@@ -1,8 +1,8 @@
 """The obstacle map at one mission altitude (Sharma et al. 2019, sec. 4.3), read off the site model.
 
-Everything standing within the vertical clearance of the altitude (``planning.sitemodel``: the
-declared obstacles, the reconnaissance mesh's cells, and the terrain within ``min_clearance_m``
-below) is split in two roles:
+Everything standing within the vertical clearance above the altitude, or reaching up to
+``min_clearance_m + VERTICAL_ERROR_M`` below it (``planning.sitemodel``: the declared obstacles, the
+reconnaissance mesh's cells, and the terrain within ``min_clearance_m`` below), is split in two roles:
 
 * *obstacles*, kept the GPS margin from (dilated by twice the GPS error for planning) and
   occluding the view: declared obstacles, and mesh cells and terrain away from the target;
@@ -24,9 +24,11 @@ from planning.boundary import clearance_building_at
 from planning.geometry import EMPTY, as_polygons
 from planning.scene import Scene
 
-__all__ = ["TERRAIN_MARGIN_M", "ObstacleMap", "obstacle_map"]
+__all__ = ["TERRAIN_MARGIN_M", "VERTICAL_ERROR_M", "ObstacleMap", "obstacle_map"]
 
 TERRAIN_MARGIN_M = 0.1  # terrain counts from min clearance plus this below the altitude
+VERTICAL_ERROR_M = 0.5  # height error (barometer and EKF): what lies lower than min clearance plus
+# this below the altitude is flown over; the GPS error is horizontal and widens the plan view only
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,8 @@ def _polygons(geom: BaseGeometry) -> BaseGeometry:
 def obstacle_map(scene: Scene, altitude: float, vertical_clearance: float) -> ObstacleMap:
     """Build the obstacle map at ``altitude`` (local z)."""
     model = scene.site_model
-    lo, hi = altitude - vertical_clearance, altitude + vertical_clearance
+    below = min(vertical_clearance, scene.plan.min_clearance_m + VERTICAL_ERROR_M)
+    lo, hi = altitude - below, altitude + vertical_clearance
     terrain_lo = altitude - scene.plan.min_clearance_m - TERRAIN_MARGIN_M
     declared, sensed = [], []
     for solid in model.standing(lo, hi, ("obstacle",)):

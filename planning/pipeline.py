@@ -22,8 +22,8 @@ from tqdm import tqdm
 
 from missions.errors import PlanningError
 from missions.model import MissionKind, Survey
-from planning.altitudes import Layer, band_layers, height_bands, vertical_clearance_m
-from planning.boundary import building_at, footprint_all
+from planning.altitudes import Layer, band_layers, height_bands, terrain_layers, vertical_clearance_m
+from planning.boundary import building_at, footprint_all, roof_surfaces
 from planning.fmm import ClearanceGrid, make_grid
 from planning.geometry import FloatArray, closed_arclength, closed_line, interpolate_closed
 from planning.legs import FlownItem, Legs, access_route, leg_is_clear, order_and_legs
@@ -37,7 +37,7 @@ from planning.solvers import Selection, paper_photo_count, solve
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff, column_hazards
 from planning.visibility import Candidates, candidates, visibility_matrix
-from planning.freespace import free_candidates, free_space, shrunk_note, tours
+from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tour_through, tours
 from planning.legs import Legs
 from planning.patches import Patches
 
@@ -45,6 +45,10 @@ __all__ = ["GRID_MARGIN_M", "PlanDetails", "WallPlan", "plan_details", "plan_sur
 
 GRID_MARGIN_M = 25.0  # the FMM grid reaches this far beyond the offset loops (room to route around)
 ITEMS_PER_PHOTO = 3
+GROUND_PROBE_M = 0.5  # the ground at a wall patch is read this far out along its normal
+GROUND_ROW_M = 0.25  # rows closer than this to the ground are not asked for
+TERRAIN_BLOCK_MARGIN_M = 0.3  # a layer lower than the ground + min clearance + this cannot serve a patch
+GAP_DEPTH_QUANTILE = 0.1  # gap layers are spaced for the walls seen from this close (a robust minimum)
 GAP_VERTICAL_OVERLAP = 0.2  # gap layers: every row is still seen K times, so less layer overlap is needed
 NEAR_WALL_FACTOR = 0.9  # patches short of K views this close (x d) to the path get extra gap layers  # waypoint + gimbal + capture: what one photo costs of the item limit
 
@@ -62,6 +66,7 @@ class WallPlan:
     visibility: np.ndarray
     selection: Selection
     legs: Legs
+    patch_depths: FloatArray | None = None  # free-space plans: how far out free space starts per patch
 
 
 @dataclass(frozen=True)
@@ -147,6 +152,8 @@ class _LayerContext:
     obstacles_grid: Callable[[], ClearanceGrid]
     takeoff: FloatArray
     timer: _Timer
+    below_alt_m: float | None = None  # the band's layer below this one (None: the lowest)
+    ground_window_m: tuple[float, float] | None = None  # a terrain layer: the ground its patches stand on
 
 
 def _layer_patches(
@@ -158,11 +165,32 @@ def _layer_patches(
     patches = wall_patches(loop.targets, plan.patch_size_m)
     keep = np.ones(len(patches), bool)
     if ctx.scene.site_model.has_terrain and len(patches):
-        ground = ctx.scene.site_model.ground_at(patches.centres + 0.5 * patches.normals)
-        keep &= ground < ctx.layer.resp_hi_m - 0.25
+        ground = ctx.scene.site_model.ground_at(patches.centres + GROUND_PROBE_M * patches.normals)
+        keep &= ground < ctx.layer.resp_hi_m - GROUND_ROW_M
+        if ctx.ground_window_m is not None:
+            keep &= (ground >= ctx.ground_window_m[0]) & (ground < ctx.ground_window_m[1])
     if near_only_m is not None and near_to is not None and len(patches):
         keep &= shapely.distance(shapely.points(patches.centres), closed_line(near_to)) < near_only_m
     return Patches(patches.centres[keep], patches.normals[keep], patches.widths[keep])
+
+
+def _rows_down(ctx: _LayerContext, patches: Patches) -> float | FloatArray:
+    """How far below the flight altitude each patch's lowest row lies that this layer answers for.
+
+    On flat ground the layer's own range. On modelled terrain no row lies under the ground, and
+    where the layer below cannot fly in front of a patch (the ground rises there), this layer
+    answers for that patch's rows from the ground up.
+    """
+    layer, model = ctx.layer, ctx.scene.site_model
+    if not model.has_terrain or not len(patches):
+        return layer.dz_down_m
+    ground = model.ground_at(patches.centres + GROUND_PROBE_M * patches.normals) + GROUND_ROW_M
+    lo = np.full(len(patches), layer.resp_lo_m)
+    if ctx.below_alt_m is not None:
+        blocked = ctx.below_alt_m < ground + ctx.scene.plan.min_clearance_m + TERRAIN_BLOCK_MARGIN_M
+        lo = np.where(blocked, layer.band_lo_m, lo)
+    lo = np.maximum(lo, ground)
+    return np.maximum(layer.altitude_m - lo, 0.0)
 
 
 def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.ndarray:
@@ -177,7 +205,7 @@ def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.n
         max_incidence_deg=plan.max_incidence_deg,
         vfov_deg=ctx.scene.camera.vfov_deg,
         pitch_deg=layer.gimbal_pitch_deg,
-        dz_down_m=layer.dz_down_m,
+        dz_down_m=_rows_down(ctx, patches),
         dz_up_m=layer.dz_up_m,
     )
 
@@ -275,7 +303,7 @@ def _wall_mission(
     plan = scene.plan
     safe, notes = _safe_for_loop(scene, loop, ctx.omap, ctx.grid, ctx.walls)
     timer.lap("safe_path")
-    patches = _layer_patches(ctx, loop, safe.points if safe is not None else loop.points, near_only_m)
+    patches = _layer_patches(ctx, loop, safe.points if safe is not None else None, near_only_m)
     if not len(patches):
         return [], []
     loop_vis: np.ndarray | None = None
@@ -286,12 +314,12 @@ def _wall_mission(
         )
         loop_vis = _visibility(ctx, cands, patches)
         timer.lap("visibility")
-        if _served(loop_vis, plan.k) < min(plan.k, 10**9) * len(patches):
+        if _served(loop_vis, plan.k) < plan.k * len(patches):
             free = _free_plan(ctx, mid, loop, patches, notes)
             if free is not None and free[2] > _served(loop_vis, plan.k):
                 return free[0], free[1]
         return _loop_plan(ctx, mid, loop, safe, cands, patches, loop_vis, notes)
-    free = _free_plan(ctx, mid, loop, patches, notes)
+    free = _free_plan(ctx, mid, loop, patches, notes, near_only_m)
     if free is None:
         return [], [
             f"{mid} ({loop.label}) at {layer.altitude_m:.1f} m skipped: no free space in front of its walls"
@@ -341,12 +369,23 @@ def _loop_plan(
 
 
 def _free_plan(
-    ctx: _LayerContext, mid: str, loop: OffsetLoop, patches: Patches, notes: list[str]
+    ctx: _LayerContext,
+    mid: str,
+    loop: OffsetLoop,
+    patches: Patches,
+    notes: list[str],
+    near_only_m: float | None = None,
 ) -> tuple[list[tuple[MissionResult, WallPlan]], list[str], int] | None:
-    """Poses anywhere in free space, toured piece by piece; None when no camera can stand anywhere."""
+    """Poses anywhere in free space, toured piece by piece; None when no camera can stand anywhere.
+    A gap layer (``near_only_m``) keeps the patches free space sees only from nearer than that."""
     plan, layer, timer = ctx.scene.plan, ctx.layer, ctx.timer
     dil = 2.0 * plan.gps_error_m
     space = free_space(ctx.grid(), ctx.obstacles_grid, plan.min_clearance_m, dil)
+    if near_only_m is not None:
+        near = normal_depths(space, patches, plan.distance_m, plan.min_clearance_m) < near_only_m
+        patches = Patches(patches.centres[near], patches.normals[near], patches.widths[near])
+        if not len(patches):
+            return None
     cands, shrunk = free_candidates(
         space,
         loop.points,
@@ -396,7 +435,8 @@ def _free_plan(
         result = _result(ctx, tid, tour.items, tour.path, access, vis, sel, tnotes)
         safe = SafePath(tour.path, loop.points, 0, 0.0, ())
         legs = Legs(tour.items, tour.path)
-        out.append((result, WallPlan(layer, loop, ctx.omap, safe, cands, patches, vis, sel, legs)))
+        depths = normal_depths(space, patches, plan.distance_m, plan.min_clearance_m)
+        out.append((result, WallPlan(layer, loop, ctx.omap, safe, cands, patches, vis, sel, legs, depths)))
     timer.lap("legs")
     if skipped:
         extra.append(f"{mid}: {skipped} piece(s) of free space unreachable from the take-off point")
@@ -461,19 +501,52 @@ def access_over_roof(
     return None
 
 
-def _roof_mission(scene: Scene, takeoff: FloatArray) -> tuple[MissionResult | None, list[str]]:
-    plan, drone = scene.plan, scene.drone
-    top = scene.building_top_m
-    alt = top + plan.roof_height_above_m
+ROOF_REACH = 0.75  # a lower roof is photographed from a higher roof mission when it lies within
+# this share of the maximum range below it; else it gets a lawnmower of its own
+
+
+def _roof_plans(scene: Scene) -> list[tuple[float, float, BaseGeometry]]:
+    """(altitude, top of the highest roof under it, area) of every roof mission, highest first:
+    each roof surface of every level is flown by the first mission within reach above it."""
+    plan, limit = scene.plan, scene.drone.max_altitude_m
+    plans: list[tuple[float, float, BaseGeometry]] = []
+    for top, area in roof_surfaces(scene):
+        if plans and plans[-1][0] - top <= ROOF_REACH * plan.range_m:
+            alt, high, prev = plans[-1]
+            plans[-1] = (alt, high, shapely.union_all([prev, area]))
+            continue
+        plans.append((min(top + plan.roof_height_above_m, limit), top, area))
+    return plans
+
+
+def _roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResult], list[str]]:
+    """One lawnmower mission per roof plan (``_roof_plans``): "roof", then "roof-2", ..."""
+    results: list[MissionResult] = []
     notes: list[str] = []
-    if alt > drone.max_altitude_m:
-        notes.append(f"roof altitude clamped from {alt:.1f} m to the {drone.max_altitude_m:.0f} m limit")
-        alt = drone.max_altitude_m
+    plans = _roof_plans(scene)
+    for n, (alt, top, area) in enumerate(plans):
+        mid = "roof" if n == 0 else f"roof-{n + 1}"
+        res, more = _roof_mission(scene, takeoff, mid, area, alt, top)
+        notes += more
+        if res is not None:
+            results.append(res)
+    return results, notes
+
+
+def _roof_mission(
+    scene: Scene, takeoff: FloatArray, mid: str, area: BaseGeometry, alt: float, top: float
+) -> tuple[MissionResult | None, list[str]]:
+    """A nadir lawnmower over ``area`` at ``alt``: lines in order where every leg is clear, else a
+    tour through the free space at that altitude joining the photo positions in lawnmower order."""
+    plan, drone = scene.plan, scene.drone
+    notes: list[str] = []
+    if top + plan.roof_height_above_m > drone.max_altitude_m:
+        notes.append(f"{mid}: altitude clamped from {top + plan.roof_height_above_m:.1f} m to the limit")
     if alt - top < vertical_clearance_m(scene) + 1.0:
-        return None, [*notes, "roof mission skipped: the altitude limit leaves no safe height above the roof"]
+        return None, [*notes, f"{mid} skipped: the altitude limit leaves no safe height above the roof"]
     t = _Timer()
     omap = obstacle_map(scene, alt, vertical_clearance_m(scene))
-    lines = lawnmower(footprint_all(scene), scene.camera, plan, alt - top)
+    lines = lawnmower(area, scene.camera, plan, alt - top)
     dil = 2.0 * plan.gps_error_m
     bad = shapely.union_all([omap.dilated_obstacles, omap.building.buffer(dil)])
     keep = (
@@ -482,23 +555,29 @@ def _roof_mission(scene: Scene, takeoff: FloatArray) -> tuple[MissionResult | No
         else np.ones(len(lines.positions), bool)
     )
     if not keep.all():
-        notes.append(f"roof: {int((~keep).sum())} photo positions dropped near obstacles")
+        notes.append(f"{mid}: {int((~keep).sum())} photo positions dropped near obstacles")
     pos, head = lines.positions[keep], lines.headings[keep]
+    _, uniq = np.unique(np.round(pos, 6), axis=0, return_index=True)
+    order = np.sort(uniq)
+    pos, head = pos[order], head[order]
     if len(pos) < 2:
-        return None, [*notes, "roof mission skipped: no safe photo positions"]
+        return None, [*notes, f"{mid} skipped: no safe photo positions"]
+    grid = _lazy_grid(omap.hazards, shapely.MultiPoint(np.vstack([pos, takeoff[None]])).envelope)
     loop_ok = all(
-        leg_is_clear(pos[i], pos[(i + 1) % len(pos)], omap, plan.min_clearance_m, dil)
-        for i in range(len(pos))
+        leg_is_clear(pos[i], pos[(i + 1) % len(pos)], omap, plan.min_clearance_m, dil) for i in range(len(pos))
     )
-    if not loop_ok:
-        return None, [*notes, "roof mission skipped: a lawnmower leg passes too close to an obstacle"]
-    path = pos.copy()
-    _, uniq = np.unique(np.round(path, 6), axis=0, return_index=True)
-    if len(uniq) != len(path):
-        order = np.sort(uniq)
-        path, head = path[order], head[order]
-    cum = closed_arclength(path)[:-1]
-    grid = _lazy_grid(omap.hazards, shapely.MultiPoint(np.vstack([path, takeoff[None]])).envelope)
+    if loop_ok:
+        path = pos.copy()
+        cum = closed_arclength(path)[:-1]
+        items = tuple(
+            FlownItem(True, p, float(h), float(s), i) for i, (p, h, s) in enumerate(zip(path, head, cum, strict=True))
+        )
+    else:
+        tour = tour_through(grid(), pos, head, np.arange(len(pos)), omap, plan.min_clearance_m, dil)
+        if tour is None:
+            return None, [*notes, f"{mid} skipped: its photo positions cannot be joined safely"]
+        path, items = tour.path, tour.items
+        notes.append(f"{mid}: lawnmower legs routed round obstacles")
     access = access_route(
         takeoff,
         path,
@@ -509,7 +588,7 @@ def _roof_mission(scene: Scene, takeoff: FloatArray) -> tuple[MissionResult | No
         saturation_m=dil + plan.min_clearance_m,
     )
     if access is None:
-        return None, [*notes, "roof mission skipped: no safe route from the take-off point"]
+        return None, [*notes, f"{mid} skipped: no safe route from the take-off point"]
     route, _ = access
     # the access route must end at a vertex: join at the first photo
     route = (
@@ -518,14 +597,10 @@ def _roof_mission(scene: Scene, takeoff: FloatArray) -> tuple[MissionResult | No
         else route
     )
     access_s = 0.0 if np.allclose(route[-1], path[0]) else float(access[1])
-    items = tuple(
-        FlownItem(True, p, float(h), float(s), i)
-        for i, (p, h, s) in enumerate(zip(path, head, cum, strict=True))
-    )
     t.lap("roof")
     empty = np.zeros(0, int)
     return MissionResult(
-        mission_id="roof",
+        mission_id=mid,
         kind=MissionKind.ROOF,
         altitude_m=alt,
         gimbal_pitch_deg=-90.0,
@@ -546,13 +621,20 @@ def _roof_mission(scene: Scene, takeoff: FloatArray) -> tuple[MissionResult | No
         stage_times_s=dict(t.times),
         notes=(
             *notes,
-            f"lawnmower: line spacing {lines.line_spacing_m:.1f} m, photo spacing {lines.photo_spacing_m:.1f} m",
+            f"lawnmower over {area.area:.0f} m2 of roof (top {top:.1f} m): line spacing "
+            f"{lines.line_spacing_m:.1f} m, photo spacing {lines.photo_spacing_m:.1f} m",
         ),
     ), []
 
 
 def _plan_layer(
-    scene: Scene, number: int, layer: Layer, takeoff: FloatArray, near_only_m: float | None = None
+    scene: Scene,
+    number: int,
+    layer: Layer,
+    takeoff: FloatArray,
+    near_only_m: float | None = None,
+    below_alt_m: float | None = None,
+    ground_window_m: tuple[float, float] | None = None,
 ) -> tuple[list[tuple[MissionResult, WallPlan]], list[str], float]:
     """Every mission (one per offset loop) at one layer; also the closest path-to-wall distance."""
     plan = scene.plan
@@ -570,7 +652,9 @@ def _plan_layer(
     out: list[tuple[MissionResult, WallPlan]] = []
     closest = math.inf  # closest approach of a path to its wall where some patch lacks views
     obstacles_grid = _lazy_grid(omap.obstacles, region)
-    ctx = _LayerContext(scene, layer, walls, omap, grid, obstacles_grid, takeoff, timer)
+    ctx = _LayerContext(
+        scene, layer, walls, omap, grid, obstacles_grid, takeoff, timer, below_alt_m, ground_window_m
+    )
     for oi, loop in enumerate(loops):
         mid = f"wall-{number:02d}" + (f"-{chr(97 + oi)}" if len(loops) > 1 else "")
         got, skip = _wall_mission(ctx, mid, loop, near_only_m)
@@ -579,10 +663,15 @@ def _plan_layer(
             out.append((res, wp))
             short = wp.visibility.sum(axis=0) < plan.k
             if short.any():
-                dist = shapely.distance(
-                    shapely.points(wp.patches.centres[short]), closed_line(wp.safe.points)
-                )
-                closest = min(closest, float(np.min(dist)))
+                if wp.patch_depths is not None:  # free space: how close the camera can stand
+                    dist = wp.patch_depths[short]
+                    dist = dist[np.isfinite(dist)]
+                else:
+                    dist = shapely.distance(
+                        shapely.points(wp.patches.centres[short]), closed_line(wp.safe.points)
+                    )
+                if len(dist):
+                    closest = min(closest, float(np.quantile(dist, GAP_DEPTH_QUANTILE)))
     return out, notes, closest
 
 
@@ -615,12 +704,22 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
     )
     for band in bands:
         closest = math.inf
-        for layer in first_layers[band]:
-            got, layer_notes, near = _plan_layer(scene, 0, layer, takeoff)
+        for li, layer in enumerate(first_layers[band]):
+            below = first_layers[band][li - 1].altitude_m if li else None
+            got, layer_notes, near = _plan_layer(scene, 0, layer, takeoff, below_alt_m=below)
             planned += [(layer.altitude_m, i, res, wp) for i, (res, wp) in enumerate(got)]
             notes += [n for n in layer_notes if n not in notes]
             closest = min(closest, near)
             bar.update(1)
+        for layer, window in terrain_layers(scene, *band, first_layers[band]):
+            got, layer_notes, near = _plan_layer(scene, 0, layer, takeoff, ground_window_m=window)
+            planned += [(layer.altitude_m, i, res, wp) for i, (res, wp) in enumerate(got)]
+            notes += [n for n in layer_notes if n not in notes]
+            notes.append(
+                f"band {band[0]:.1f}-{band[1]:.1f} m: walls standing on ground {window[0]:.1f}-{window[1]:.1f} m, "
+                f"which the layers below cannot fly over, get a terrain layer at {layer.altitude_m:.1f} m "
+                f"({len(got)} mission(s))"
+            )
         if closest < NEAR_WALL_FACTOR * plan.distance_m:
             # a narrow gap: the frame is short there; extra layers photograph only the walls near it
             fine = [
@@ -653,10 +752,9 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
         walls_out[mid] = wp
     bar.close()
     if plan.roof:
-        roof, roof_notes = _roof_mission(scene, takeoff)
+        roofs, roof_notes = _roof_missions(scene, takeoff)
         notes += roof_notes
-        if roof is not None:
-            results.append(roof)
+        results += roofs
     if not any(r.kind is MissionKind.WALL for r in results):
         raise PlanningError(
             f"{scene.name}: no wall mission could be planned safely; see: " + "; ".join(notes[-3:])

@@ -45,6 +45,7 @@ from planning.geometry import EMPTY, FloatArray
 __all__ = [
     "CELL_M",
     "HEIGHT_STEP_M",
+    "TERRAIN_STEP_M",
     "SMEAR_M",
     "Raster",
     "SiteModel",
@@ -54,12 +55,14 @@ __all__ = [
 
 CELL_M = 0.5  # raster cell of the mesh and terrain model
 SUBSAMPLES = 3  # vertical rays per cell side (corners, edge midpoints and centre)
-HEIGHT_STEP_M = 0.5  # raster heights are rounded up to this ladder
+HEIGHT_STEP_M = 0.5  # the mesh's object heights are rounded up to this ladder
+TERRAIN_STEP_M = 0.2  # ... the ground's to this one (a layer 2 m over it loses no more than this)
+TERRAIN_SMOOTH_M = 0.2  # terrain contours are simplified outwards by at most this
 OBJECT_MIN_HEIGHT_M = 0.5  # mesh surface this far above the ground is an object, not terrain
 MIN_GAP_M = 3.0  # a free gap under an overhang lower than this is filled (nothing flies through it)
 MODEL_MARGIN_M = 70.0  # the raster reaches this far beyond the target's footprint
 SMEAR_M = 1.5  # the DSM's target walls smear this far outside the footprint
-DTM_WINDOW_MIN_M = 25.0  # the ground filter removes anything not holding a square this wide
+DTM_WINDOW_M = 20.0  # the ground filter removes anything (but the target) not holding a square this wide
 DTM_SMOOTH_M = 3.0
 MESH_GROUND_COVERAGE = 0.8  # a mesh covering less of the modelled area has no ground surface to read
 RING_OUT_M = SMEAR_M + 0.5  # the building's ground is read this far outside its footprint
@@ -145,6 +148,18 @@ class SiteModel:
             return np.zeros(len(pts))
         z = self.ground.sample(pts)
         return np.where(np.isfinite(z), z, self.building_base_m)
+
+    def standing_ground_at(self, xy: FloatArray) -> float:
+        """Where a vehicle put down at ``xy`` stands: the ground, or the mesh's surface when that is
+        higher within a cell (a DSM and a DEM seldom agree to the decimetre)."""
+        pt = np.atleast_2d(np.asarray(xy, float))[:1]
+        ground = float(self.ground_at(pt)[0])
+        if self.surface is None:
+            return ground
+        ring = pt + self.surface.res * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], float)
+        near = self.surface.sample(ring)
+        near = near[np.isfinite(near) & (near < ground + OBJECT_MIN_HEIGHT_M)]
+        return max(ground, float(near.max())) if len(near) else ground
 
     @property
     def has_terrain(self) -> bool:
@@ -296,34 +311,46 @@ def _bin_vertices(mesh: trimesh.Trimesh, grid: Raster, top: FloatArray) -> Float
     return out
 
 
-def _ground_from_surface(lowest: FloatArray, size_m: float) -> FloatArray:
-    """A DSM's ground: a grey opening wider than any building, smoothed, never above the surface."""
-    known = np.isfinite(lowest)
+def _ground_from_surface(lowest: FloatArray, hidden: np.ndarray) -> FloatArray:
+    """A DSM's ground: the surface with the target's cells (``hidden``: it is larger than any
+    window) filled from their nearest neighbour outside, then a grey opening that removes
+    anything not holding a ``DTM_WINDOW_M`` square (trees, cars, most buildings), smoothed,
+    never above the surface. A building larger than the window stays in the ground: it is
+    still a solid (terrain) and kept clear of, only its heights above ground read as zero."""
+    known = np.isfinite(lowest) & ~hidden
     if not known.any():
         return np.full(lowest.shape, np.nan)
-    filled = np.where(known, lowest, np.nanmax(lowest))
-    size = max(3, int(round(size_m / CELL_M)) | 1)
+    _, (ii, jj) = ndimage.distance_transform_edt(~known, return_indices=True)
+    filled = lowest[ii, jj]
+    size = max(3, round(DTM_WINDOW_M / CELL_M) | 1)
     opened = ndimage.grey_opening(filled, size=(size, size))
-    smooth = ndimage.uniform_filter(opened, size=max(3, int(round(DTM_SMOOTH_M / CELL_M)) | 1))
+    smooth = ndimage.uniform_filter(opened, size=max(3, round(DTM_SMOOTH_M / CELL_M) | 1))
     ground = np.minimum(np.minimum(opened, smooth), filled)
-    return np.where(known, ground, np.nan)
+    return np.where(np.isfinite(lowest), ground, np.nan)
 
 
-def _ladder(grid: Raster, values: FloatArray, kind: Kind, label: str) -> list[Solid]:
-    """Nested regions of cells above each rung, each standing to the next rung (heights rounded up)."""
+def _ladder(
+    grid: Raster, values: FloatArray, kind: Kind, label: str, step_m: float, smooth_m: float = 0.0
+) -> list[Solid]:
+    """Nested regions of cells above each rung, each standing to the next rung (heights rounded up).
+
+    ``smooth_m`` simplifies a region's staircase outline without ever cutting into it (simplify
+    the region grown by ``smooth_m`` by at most ``smooth_m``): terrain contours need not be
+    exact to the cell, and the survey carries them.
+    """
     finite = np.isfinite(values)
     if not finite.any():
         return []
-    lo = math.floor(float(values[finite].min()) / HEIGHT_STEP_M) * HEIGHT_STEP_M
+    lo = math.floor(float(values[finite].min()) / step_m) * step_m
     hi = float(values[finite].max())
     out = []
-    rung = lo - HEIGHT_STEP_M
-    while rung < hi:
-        mask = finite & (values > rung)
-        region = grid.region(mask)
+    for k in range(math.ceil((hi - lo) / step_m) + 1):
+        rung = lo + (k - 1) * step_m
+        region = grid.region(finite & (values > rung))
+        if smooth_m > 0 and not region.is_empty:
+            region = shapely.simplify(region.buffer(smooth_m, quad_segs=2), smooth_m)
         if not region.is_empty:
-            out.append(Solid(region, None, round(rung + HEIGHT_STEP_M, 3), kind, label))
-        rung += HEIGHT_STEP_M
+            out.append(Solid(region, None, round(rung + step_m, 3), kind, label))
     return out
 
 
@@ -387,7 +414,7 @@ def build_site_model(
     bounds = footprint.buffer(MODEL_MARGIN_M).bounds
     grid = _grid_for(bounds)
     cols = _ray_columns(mesh, grid) if mesh is not None else None
-    ground = _terrain(grid, cols, dem, footprint, notes)
+    ground = _terrain(grid, cols, dem, footprint, None if mesh is None else mesh.bounds, notes)
     base = _ring_ground(ground, footprint, "min", 0.0) if ground is not None else 0.0
     solids: list[Solid] = [_prism(lv, base, "building", True) for lv in levels]
     for ob in obstacles:
@@ -400,7 +427,7 @@ def build_site_model(
             else np.zeros(cols.col_top.shape)
         )
         is_object = cols.has_data & (cols.col_top > g + OBJECT_MIN_HEIGHT_M)
-        solids += _ladder(grid, np.where(is_object, cols.col_top, np.nan), "obstacle", "mesh")
+        solids += _ladder(grid, np.where(is_object, cols.col_top, np.nan), "obstacle", "mesh", HEIGHT_STEP_M)
         solids += _elevated(grid, cols)
         surface = Raster(grid.x0, grid.y0, grid.res, np.where(cols.has_data, cols.col_top, np.nan))
     if ground is not None:
@@ -409,13 +436,18 @@ def build_site_model(
             terrain_z = np.where(
                 cols.has_data & (cols.col_top <= terrain_z + OBJECT_MIN_HEIGHT_M), cols.col_top, terrain_z
             )
-        solids += _ladder(ground, terrain_z, "terrain", "ground")
+        solids += _ladder(ground, terrain_z, "terrain", "ground", TERRAIN_STEP_M, TERRAIN_SMOOTH_M)
     zone = footprint.buffer(SMEAR_M)
     return SiteModel(tuple(solids), ground, surface, zone, base, tuple(notes))
 
 
 def _terrain(
-    grid: Raster, cols: _Columns | None, dem: DemGrid | None, footprint: BaseGeometry, notes: list[str]
+    grid: Raster,
+    cols: _Columns | None,
+    dem: DemGrid | None,
+    footprint: BaseGeometry,
+    mesh_bounds: FloatArray | None,
+    notes: list[str],
 ) -> Raster | None:
     """The ground: the DEM where given, else the mesh's lowest surface filtered, else None (flat)."""
     xs, ys = grid.centres()
@@ -423,15 +455,17 @@ def _terrain(
         g = Raster(dem.x0, dem.y0, dem.res, dem.z).sample(np.column_stack([xs.ravel(), ys.ravel()]))
         notes.append(f"ground from the DEM ({dem.res:g} m)")
         return Raster(grid.x0, grid.y0, grid.res, g.reshape(xs.shape))
-    if cols is None:
+    if cols is None or mesh_bounds is None:
         return None
-    if float(cols.has_data.mean()) < MESH_GROUND_COVERAGE:
+    (mx0, my0, _), (mx1, my1, _) = mesh_bounds
+    inside = (xs >= mx0) & (xs <= mx1) & (ys >= my0) & (ys <= my1)
+    covered = float(cols.has_data[inside].mean()) if inside.any() else 0.0
+    if covered < MESH_GROUND_COVERAGE:
         notes.append(
-            f"the reconnaissance mesh covers {100 * float(cols.has_data.mean()):.0f} % of the modelled area: "
-            "no ground surface in it, flat ground at z = 0 assumed"
+            f"the reconnaissance mesh covers {100 * covered:.0f} % of its own extent: no ground surface in "
+            "it, flat ground at z = 0 assumed"
         )
         return None
-    minx, miny, maxx, maxy = footprint.bounds
-    window = max(DTM_WINDOW_MIN_M, 1.5 * max(maxx - minx, maxy - miny))
-    notes.append(f"ground from the mesh's lowest surface (opening {window:.0f} m)")
-    return Raster(grid.x0, grid.y0, grid.res, _ground_from_surface(cols.lowest, window))
+    hidden = shapely.contains_xy(footprint.buffer(SMEAR_M + grid.res), xs, ys)
+    notes.append(f"ground from the mesh's lowest surface (target filled from round it, {DTM_WINDOW_M:.0f} m opening)")
+    return Raster(grid.x0, grid.y0, grid.res, _ground_from_surface(cols.lowest, hidden))

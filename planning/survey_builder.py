@@ -220,7 +220,7 @@ def build_survey(
     scene: Scene, results: Sequence[MissionResult], takeoff_xy: FloatArray, notes: Sequence[str]
 ) -> Survey:
     """The Survey: take-off point, geofence (local and WGS84), limits and every mission."""
-    takeoff_z = round(float(scene.site_model.ground_at(np.atleast_2d(takeoff_xy))[0]), 3)
+    takeoff_z = round(scene.site_model.standing_ground_at(takeoff_xy), 3)
     missions = [build_mission(r, scene, takeoff_z) for r in results]
     pts = [np.atleast_2d(takeoff_xy)]
     for r in results:

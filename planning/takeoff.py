@@ -14,6 +14,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from missions.errors import PlanningError, SiteError
+from planning.altitudes import layer_floor_m
 from planning.boundary import footprint_all
 from planning.geometry import FloatArray, interpolate_closed
 from planning.scene import Scene
@@ -23,6 +24,10 @@ __all__ = ["COMFORT_CLEARANCE_M", "choose_takeoff", "column_hazards"]
 RING_OFFSETS_M = (5.0, 8.0, 12.0, 18.0, 26.0)  # beyond the flight offset
 RING_STEP_M = 2.0
 COMFORT_CLEARANCE_M = 8.0  # more clearance than this is not preferred further
+BANK_MARGIN_M = 0.3  # the ground within min clearance + 0.5 m of a take-off spot rises less than
+# min clearance minus this above it (the climb must not graze a bank); flatter spots are preferred
+ROUGH_COST = 2.0  # score per metre of unevenness round a take-off spot
+HIGH_TAKEOFF_COST = 1.0  # score per metre the take-off ground lies above the lowest layer's reach
 COLUMN_GROUND_STEP_M = 0.5  # candidates are grouped by their ground height in steps of this
 
 
@@ -55,6 +60,30 @@ def _clearances(scene: Scene, top_m: float, points: FloatArray) -> FloatArray:
     return out
 
 
+def _terrain_penalty(scene: Scene, cand: FloatArray) -> FloatArray:
+    """On modelled terrain: a bank rising near min clearance beside the spot rules it out (the climb
+    would graze it); unevenness costs (the vehicle should stand level), and so does ground higher
+    than the lowest layer can be flown from (every low mission would be entered from above)."""
+    model = scene.site_model
+    c = scene.plan.min_clearance_m
+    ring = np.array(
+        [[r * np.cos(a), r * np.sin(a)] for r in (0.5 * (c + 0.5), c + 0.5) for a in np.linspace(0, 2 * np.pi, 12)]
+    )
+    out = np.zeros(len(cand))
+    floor = layer_floor_m(scene)
+    for i, xy in enumerate(cand):
+        here = model.standing_ground_at(xy)
+        around = model.ground_at(xy + ring)
+        if model.surface is not None:
+            surf = model.surface.sample(xy + ring)
+            around = np.concatenate([around, surf[np.isfinite(surf)]])
+        rise = float(np.max(around - here))
+        rough = float(np.max(np.abs(around - here)))
+        steep = np.inf if rise > c - BANK_MARGIN_M else 0.0
+        out[i] = steep + ROUGH_COST * rough + HIGH_TAKEOFF_COST * max(0.0, here + c - floor)
+    return out
+
+
 def choose_takeoff(scene: Scene, top_m: float) -> tuple[FloatArray, str]:
     """The take-off point (local x, y) and a note on how it was chosen."""
     need = scene.plan.min_clearance_m + scene.plan.gps_error_m
@@ -84,6 +113,8 @@ def choose_takeoff(scene: Scene, top_m: float) -> tuple[FloatArray, str]:
         cand = np.roll(cand, -start, axis=0)
         clear = _clearances(scene, top_m, cand)
         score = np.where(clear >= need, np.minimum(clear, COMFORT_CLEARANCE_M), -np.inf)
+        if scene.site_model.has_terrain:
+            score = score - _terrain_penalty(scene, cand)
         best = int(np.argmax(score))
         if np.isfinite(score[best]):
             return (

@@ -119,7 +119,7 @@ def geometric_visibility(
     *,
     max_range_m: float | None,
     max_incidence_deg: float | None,
-    dz_m: float = 0.0,
+    dz_m: float | FloatArray = 0.0,
 ) -> npt.NDArray[np.bool_]:
     """(M, P) heading-independent visibility: facing, range, incidence and line of sight.
 
@@ -167,13 +167,13 @@ def visibility_matrix(
     max_incidence_deg: float,
     vfov_deg: float | None = None,
     pitch_deg: float = 0.0,
-    dz_down_m: float = 0.0,
-    dz_up_m: float = 0.0,
+    dz_down_m: float | FloatArray = 0.0,
+    dz_up_m: float | FloatArray = 0.0,
 ) -> npt.NDArray[np.bool_]:
     """(C, P) boolean: candidate pose c sees patch p under the chosen visibility model.
 
     The strict model also asks that the layer's whole row range (``dz_down_m`` below to
-    ``dz_up_m`` above the flight altitude) fits the vertical field of view, tilted by the
+    ``dz_up_m`` above the flight altitude, per patch where the ground varies) fits the vertical field of view, tilted by the
     gimbal pitch, at the patch's depth along the optical axis (which shrinks off-axis).
     """
     strict = model == "strict"
@@ -183,7 +183,7 @@ def visibility_matrix(
         occluders,
         max_range_m=max_range_m if strict else None,
         max_incidence_deg=max_incidence_deg if strict else None,
-        dz_m=max(dz_down_m, dz_up_m) if strict else 0.0,
+        dz_m=np.maximum(dz_down_m, dz_up_m) if strict else 0.0,
     )
     pos = cands.positions[cands.pos_index]
     vec = patches.centres[None, :, :] - pos[:, None, :]
