@@ -216,8 +216,8 @@ def terrain_layers(scene: Scene, lo: float, hi: float, layers: list[Layer]) -> l
     window of ground it serves.
     """
     model, plan = scene.site_model, scene.plan
-    if not model.has_terrain or not layers:
-        return []
+    if not model.has_terrain or not layers or lo >= scene.base_m + 0.5:
+        return []  # flat ground, or a band standing on a lower roof, not on the ground
     walls = building_at(scene, 0.5 * (lo + hi))
     if walls.is_empty:
         return []

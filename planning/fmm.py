@@ -20,11 +20,11 @@ from shapely.geometry.base import BaseGeometry
 
 from planning.geometry import FloatArray
 
-__all__ = ["GRID_MAX_CELLS", "GRID_RESOLUTION_M", "ClearanceGrid", "fm2_route", "make_grid"]
+__all__ = ["GRID_MAX_CELLS", "GRID_RESOLUTION_M", "ClearanceGrid", "fm2_route", "make_grid", "nearest_distance"]
 
 GRID_RESOLUTION_M = 0.4  # preferred grid cell size
 GRID_MAX_CELLS = 400_000  # the cell size grows for large sites to keep FMM under ~0.3 s
-EXACT_BAND_M = 6.0  # cells with less clearance than this get exact distances (shapely)
+EXACT_BAND_M = 4.5  # cells with less clearance than this get exact distances (farther: a lower bound)
 FORBID_MARGIN_M = 0.05  # cells need min clearance + half a cell + this: legs between cell centres stay clear
 MIN_SPEED = 0.02  # speed floor of free cells (FM^2 speed is clearance / saturation)
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
@@ -55,10 +55,38 @@ class ClearanceGrid:
         shapely.prepare(geom)
         return shapely.contains_xy(geom, xx, yy)
 
+    def crop(self, bounds: tuple[float, float, float, float]) -> ClearanceGrid:
+        """The part of the grid inside ``bounds`` (xmin, ymin, xmax, ymax), for a local route."""
+        ny, nx = self.clearance.shape
+        j0 = int(np.clip(math.floor((bounds[0] - self.x0) / self.res), 0, nx - 1))
+        j1 = int(np.clip(math.ceil((bounds[2] - self.x0) / self.res), 0, nx - 1))
+        i0 = int(np.clip(math.floor((bounds[1] - self.y0) / self.res), 0, ny - 1))
+        i1 = int(np.clip(math.ceil((bounds[3] - self.y0) / self.res), 0, ny - 1))
+        return ClearanceGrid(
+            self.x0 + j0 * self.res, self.y0 + i0 * self.res, self.res, self.clearance[i0 : i1 + 1, j0 : j1 + 1]
+        )
+
     def xy(self, cells: np.ndarray) -> FloatArray:
         """Centres of (row, column) cells."""
         cells = np.atleast_2d(cells)
         return np.column_stack([self.x0 + cells[:, 1] * self.res, self.y0 + cells[:, 0] * self.res])
+
+
+def nearest_distance(points: FloatArray, geom: BaseGeometry) -> FloatArray:
+    """Exact distances from points (N, 2) to ``geom``, through an STR-tree of its parts.
+
+    A site model's hazards are many parts with long staircase outlines; asking the whole
+    geometry for every point's distance costs points x vertices, the tree only the near parts.
+    """
+    parts = shapely.get_parts(geom)
+    if len(parts) == 0:
+        return np.full(len(points), np.inf)
+    tree = shapely.STRtree(parts)
+    pts = shapely.points(points)
+    (idx_pt, _), dist = tree.query_nearest(pts, return_distance=True, all_matches=False)
+    out = np.full(len(points), np.inf)
+    out[idx_pt] = dist
+    return out
 
 
 def make_grid(hazards: BaseGeometry, bounds: tuple[float, float, float, float]) -> ClearanceGrid:
@@ -79,8 +107,7 @@ def make_grid(hazards: BaseGeometry, bounds: tuple[float, float, float, float]) 
         clearance[inside] = 0.0
         # near the hazards, where routes squeeze through gaps, the raster gets exact distances
         near = clearance < EXACT_BAND_M
-        shapely.prepare(hazards)
-        clearance[near] = shapely.distance(shapely.points(gx[near], gy[near]), hazards)
+        clearance[near] = nearest_distance(np.column_stack([gx[near], gy[near]]), hazards)
     return ClearanceGrid(float(xs[0]), float(ys[0]), res, clearance)
 
 

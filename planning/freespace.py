@@ -42,6 +42,9 @@ __all__ = ["FreeSpace", "Tour", "free_candidates", "free_space", "normal_depths"
 
 NORMAL_STEP_M = 0.5  # distances along a patch normal tried, nearest distance_m first
 FAR_EXTRA_M = 4.0  # ... up to this much farther than distance_m
+LOCAL_ROUTE_PAD_M = 10.0  # a link is first routed in a window this much (plus its length) round its ends
+OBLIQUE_DEG = (35.0, -35.0, 60.0, -60.0)  # views past an obstacle in front: off the normal by these
+FRONTAL_SLACK_M = 1.0  # a comfortable frontal point this close to distance_m needs no oblique views
 MIN_SPACING_M = 0.75  # candidate positions closer than this to one already taken are dropped
 
 
@@ -67,12 +70,24 @@ def free_space(
     return FreeSpace(grid, free, comfortable, labels)
 
 
-def _normal_points(patches: Patches, distance_m: float, min_clearance_m: float) -> FloatArray:
-    """(P, T, 2) points along each patch's normal, nearest ``distance_m`` first."""
+def _distances(distance_m: float, min_clearance_m: float) -> FloatArray:
+    """Distances from a patch tried for a camera, nearest ``distance_m`` first."""
     near = np.arange(distance_m, min_clearance_m, -NORMAL_STEP_M)
     far = np.arange(distance_m + NORMAL_STEP_M, distance_m + FAR_EXTRA_M + 1e-9, NORMAL_STEP_M)
-    ts = np.array(sorted(np.concatenate([near, far]), key=lambda t: abs(t - distance_m)))
-    return patches.centres[:, None, :] + ts[None, :, None] * patches.normals[:, None, :]
+    return np.array(sorted(np.concatenate([near, far]), key=lambda t: abs(t - distance_m)))
+
+
+def _ray_points(patches: Patches, ts: FloatArray, angle_rad: float) -> FloatArray:
+    """(P, T, 2) points at distances ``ts`` from each patch, ``angle_rad`` off its normal."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    n = patches.normals
+    direction = np.column_stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1]])
+    return patches.centres[:, None, :] + ts[None, :, None] * direction[:, None, :]
+
+
+def _normal_points(patches: Patches, distance_m: float, min_clearance_m: float) -> FloatArray:
+    """(P, T, 2) points along each patch's normal, nearest ``distance_m`` first."""
+    return _ray_points(patches, _distances(distance_m, min_clearance_m), 0.0)
 
 
 def _cells(grid: ClearanceGrid, pts: FloatArray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,36 +131,48 @@ def free_candidates(
     li, lj = _cells(grid, loop)
     chosen = [grid.xy(np.column_stack([li, lj]))[k] for k in np.flatnonzero(space.comfortable[li, lj])]
     shrunk = [False] * len(chosen)
-    pts = _normal_points(patches, distance_m, min_clearance_m)
-    pi, pj = _cells(grid, pts)
-    for p in range(len(patches)):
-        for tier, mask in ((False, space.comfortable), (True, space.free)):
-            ok = np.flatnonzero(mask[pi[p], pj[p]])
-            if len(ok):
-                cell = np.array([[pi[p, ok[0]], pj[p, ok[0]]]])
-                chosen.append(grid.xy(cell)[0])
-                shrunk.append(tier)
-                break
+    aims: list[FloatArray] = [np.full(2, np.nan)] * len(chosen)
+    ts = _distances(distance_m, min_clearance_m)
+    for angle in (0.0, *OBLIQUE_DEG):
+        pts = _ray_points(patches, ts, math.radians(angle))
+        pi, pj = _cells(grid, pts)
+        for p in range(len(patches)):
+            if angle and _frontal_ok[p]:
+                continue  # a comfortable view near the nominal distance: no oblique ones needed
+            for tier, mask in ((False, space.comfortable), (True, space.free)):
+                ok = np.flatnonzero(mask[pi[p], pj[p]])
+                if len(ok):
+                    chosen.append(grid.xy(np.array([[pi[p, ok[0]], pj[p, ok[0]]]]))[0])
+                    shrunk.append(tier)
+                    aims.append(patches.centres[p] if angle else np.full(2, np.nan))
+                    break
+        if not angle:
+            comfortable = space.comfortable[pi, pj]
+            first = np.argmax(comfortable, axis=1)
+            _frontal_ok = comfortable.any(axis=1) & (np.abs(ts[first] - distance_m) <= FRONTAL_SLACK_M)
     if not chosen:
         empty = np.zeros((0, 2))
         return Candidates(empty, np.zeros(0), np.zeros(0, np.int64), np.zeros(0)), np.zeros(0, bool)
-    pos, flags = _thin(np.array(chosen), np.array(shrunk))
+    pos, flags, aim = _thin(np.array(chosen), np.array(shrunk), np.array(aims))
     arc = _wall_arc(pos, targets)
     order = np.argsort(arc, kind="stable")
-    pos, flags, arc = pos[order], flags[order], arc[order]
-    cands = pose_fans(pos, arc, targets, max_view_angle_deg, patches, max_range_m)
+    pos, flags, arc, aim = pos[order], flags[order], arc[order], aim[order]
+    cands = pose_fans(pos, arc, targets, max_view_angle_deg, patches, max_range_m, aims=aim)
     return cands, flags
 
 
-def _thin(pos: FloatArray, flags: np.ndarray) -> tuple[FloatArray, np.ndarray]:
-    """Drop positions closer than MIN_SPACING_M to one kept earlier (comfortable ones first)."""
+def _thin(pos: FloatArray, flags: np.ndarray, aims: FloatArray) -> tuple[FloatArray, np.ndarray, FloatArray]:
+    """Drop positions closer than MIN_SPACING_M to one kept earlier (comfortable ones first); an
+    oblique view's aim survives only with its own position (frontal ones look at the nearest wall)."""
     order = np.argsort(flags, kind="stable")
     kept: list[int] = []
+    tree_pts = np.zeros((0, 2))
     for k in order:
-        if not kept or np.min(np.hypot(*(pos[kept] - pos[k]).T)) >= MIN_SPACING_M:
+        if not len(tree_pts) or np.min(np.hypot(*(tree_pts - pos[k]).T)) >= MIN_SPACING_M:
             kept.append(int(k))
+            tree_pts = np.vstack([tree_pts, pos[k]])
     kept.sort()
-    return pos[kept], flags[kept]
+    return pos[kept], flags[kept], aims[kept]
 
 
 def _wall_arc(pos: FloatArray, targets: tuple[FloatArray, ...]) -> FloatArray:
@@ -177,7 +204,12 @@ def _connect(
     """The safe way from a to b: straight where it keeps the margins, else FM^2 through free space."""
     if leg_is_clear(a, b, omap, min_clearance_m, dil):
         return np.vstack([a, b])
-    route = fm2_route(grid, a, b, min_clearance_m, dil + min_clearance_m)
+    span = float(np.hypot(*(b - a)))
+    pad = LOCAL_ROUTE_PAD_M + span
+    box = (min(a[0], b[0]) - pad, min(a[1], b[1]) - pad, max(a[0], b[0]) + pad, max(a[1], b[1]) + pad)
+    route = fm2_route(grid.crop(box), a, b, min_clearance_m, dil + min_clearance_m)
+    if route is None:
+        route = fm2_route(grid, a, b, min_clearance_m, dil + min_clearance_m)
     if route is not None:
         return simplify_safe(route, omap.hazards, min_clearance_m)
     if leg_is_clear(a, b, omap, min_clearance_m, 0.0):

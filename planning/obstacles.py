@@ -40,6 +40,7 @@ class ObstacleMap:
     building: BaseGeometry  # the clearance building at this altitude
     dilated_obstacles: BaseGeometry  # obstacles grown by 2 x GPS error
     notes: tuple[str, ...]
+    declared_obstacles: BaseGeometry = EMPTY  # the site file's obstacles only (full-height occluders)
 
     @property
     def hazards(self) -> BaseGeometry:
@@ -72,4 +73,5 @@ def obstacle_map(scene: Scene, altitude: float, vertical_clearance: float) -> Ob
     )
     dilation = 2.0 * scene.plan.gps_error_m
     dilated = obstacles.buffer(dilation) if not obstacles.is_empty and dilation > 0 else obstacles
-    return ObstacleMap(altitude, obstacles, building, dilated, ())
+    declared_all = _polygons(shapely.union_all(declared)) if declared else EMPTY
+    return ObstacleMap(altitude, obstacles, building, dilated, (), declared_all)

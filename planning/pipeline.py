@@ -36,7 +36,7 @@ from planning.scene import Scene
 from planning.solvers import Selection, paper_photo_count, solve
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff, column_hazards
-from planning.visibility import Candidates, candidates, visibility_matrix
+from planning.visibility import Candidates, HeightOccluder, candidates, visibility_matrix
 from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tour_through, tours
 from planning.legs import Legs
 from planning.patches import Patches
@@ -195,19 +195,39 @@ def _rows_down(ctx: _LayerContext, patches: Patches) -> float | FloatArray:
 
 def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.ndarray:
     plan, layer = ctx.scene.plan, ctx.layer
+    down = _rows_down(ctx, patches)
+    heights = _height_occluder(ctx, patches, down)
+    occluders = ctx.omap.obstacles if heights is None else ctx.omap.declared_obstacles
     return visibility_matrix(
         cands,
         patches,
-        shapely.union_all([ctx.walls, ctx.omap.obstacles]),
+        shapely.union_all([ctx.walls, occluders]),
         hfov_deg=ctx.scene.camera.hfov_deg,
         model=plan.visibility_model,
         max_range_m=plan.range_m,
         max_incidence_deg=plan.max_incidence_deg,
         vfov_deg=ctx.scene.camera.vfov_deg,
         pitch_deg=layer.gimbal_pitch_deg,
-        dz_down_m=_rows_down(ctx, patches),
+        dz_down_m=down,
         dz_up_m=layer.dz_up_m,
+        heights=heights,
     )
+
+
+def _height_occluder(ctx: _LayerContext, patches: Patches, down: float | FloatArray) -> HeightOccluder | None:
+    """The reconnaissance mesh's surface as a 2.5-D occluder for this layer (None without a mesh):
+    the target's own cells (its smeared walls) left out, its walls occlude in plan view."""
+    model = ctx.scene.site_model
+    surface = model.surface
+    if surface is None:
+        return None
+    xs, ys = surface.centres()
+    z = np.where(shapely.contains_xy(model.target_zone, xs, ys), -np.inf, surface.z)
+    z = np.where(np.isfinite(z), z, -np.inf)
+    layer = ctx.layer
+    lo = layer.altitude_m - np.broadcast_to(np.asarray(down, float), (len(patches),))
+    rows = np.column_stack([lo, np.full(len(patches), layer.resp_hi_m)])
+    return HeightOccluder(surface.x0, surface.y0, surface.res, z, layer.altitude_m, rows)
 
 
 def _select(ctx: _LayerContext, cands: Candidates, vis: np.ndarray, path_length_m: float) -> Selection:
@@ -675,6 +695,11 @@ def _plan_layer(
     return out, notes, closest
 
 
+def _suffix(i: int) -> str:
+    """a, b, ..., z, aa, ab, ...: the missions sharing one altitude."""
+    return chr(97 + i) if i < 26 else _suffix(i // 26 - 1) + chr(97 + i % 26)
+
+
 def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
     """The survey with the per-mission internals."""
     plan = scene.plan
@@ -744,9 +769,12 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
     planned.sort(key=lambda t: (t[0], t[1]))
     levels = sorted({round(t[0], 3) for t in planned})
     multi = {lv: sum(1 for t in planned if round(t[0], 3) == lv) > 1 for lv in levels}
-    for alt, i, res, wp in planned:
+    seen_at: dict[float, int] = {}
+    for alt, _, res, wp in planned:
         number = levels.index(round(alt, 3)) + 1
-        mid = f"wall-{number:02d}" + (f"-{chr(97 + i)}" if multi[round(alt, 3)] else "")
+        i = seen_at.get(round(alt, 3), 0)
+        seen_at[round(alt, 3)] = i + 1
+        mid = f"wall-{number:02d}" + (f"-{_suffix(i)}" if multi[round(alt, 3)] else "")
         res = dataclasses.replace(res, mission_id=mid)
         results.append(res)
         walls_out[mid] = wp

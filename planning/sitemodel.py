@@ -27,6 +27,7 @@ obstacle (kept the GPS margin from, and occluding the view).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -51,6 +52,7 @@ __all__ = [
     "SiteModel",
     "Solid",
     "build_site_model",
+    "smear_m",
 ]
 
 CELL_M = 0.5  # raster cell of the mesh and terrain model
@@ -61,7 +63,7 @@ TERRAIN_SMOOTH_M = 0.2  # terrain contours are simplified outwards by at most th
 OBJECT_MIN_HEIGHT_M = 0.5  # mesh surface this far above the ground is an object, not terrain
 MIN_GAP_M = 3.0  # a free gap under an overhang lower than this is filled (nothing flies through it)
 MODEL_MARGIN_M = 70.0  # the raster reaches this far beyond the target's footprint
-SMEAR_M = 1.5  # the DSM's target walls smear this far outside the footprint
+SMEAR_M = 1.5  # the DSM's target walls smear at least this far outside the footprint (see smear_m)
 DTM_WINDOW_M = 20.0  # the ground filter removes anything (but the target) not holding a square this wide
 DTM_SMOOTH_M = 3.0
 MESH_GROUND_COVERAGE = 0.8  # a mesh covering less of the modelled area has no ground surface to read
@@ -84,17 +86,18 @@ class Raster:
         ny, nx = self.z.shape
         return np.meshgrid(self.x0 + np.arange(nx) * self.res, self.y0 + np.arange(ny) * self.res)
 
+    @functools.cached_property
+    def _filled(self) -> FloatArray:
+        """The values with no-data cells set to the lowest value (for interpolation)."""
+        low = float(np.nanmin(self.z)) if np.isfinite(self.z).any() else 0.0
+        return np.where(np.isfinite(self.z), self.z, low)
+
     def sample(self, xy: FloatArray) -> FloatArray:
         """Bilinear values at points (N, 2); NaN outside the raster."""
         pts = np.atleast_2d(np.asarray(xy, float))
         cols = (pts[:, 0] - self.x0) / self.res
         rows = (pts[:, 1] - self.y0) / self.res
-        out: FloatArray = ndimage.map_coordinates(
-            np.nan_to_num(self.z, nan=np.nanmin(self.z) if np.isfinite(self.z).any() else 0.0),
-            [rows, cols],
-            order=1,
-            mode="nearest",
-        )
+        out: FloatArray = ndimage.map_coordinates(self._filled, [rows, cols], order=1, mode="nearest")
         ny, nx = self.z.shape
         outside = (cols < -0.5) | (rows < -0.5) | (cols > nx - 0.5) | (rows > ny - 0.5)
         out[outside] = np.nan
@@ -414,7 +417,7 @@ def build_site_model(
     bounds = footprint.buffer(MODEL_MARGIN_M).bounds
     grid = _grid_for(bounds)
     cols = _ray_columns(mesh, grid) if mesh is not None else None
-    ground = _terrain(grid, cols, dem, footprint, None if mesh is None else mesh.bounds, notes)
+    ground = _terrain(grid, cols, dem, footprint, mesh, notes)
     base = _ring_ground(ground, footprint, "min", 0.0) if ground is not None else 0.0
     solids: list[Solid] = [_prism(lv, base, "building", True) for lv in levels]
     for ob in obstacles:
@@ -437,8 +440,17 @@ def build_site_model(
                 cols.has_data & (cols.col_top <= terrain_z + OBJECT_MIN_HEIGHT_M), cols.col_top, terrain_z
             )
         solids += _ladder(ground, terrain_z, "terrain", "ground", TERRAIN_STEP_M, TERRAIN_SMOOTH_M)
-    zone = footprint.buffer(SMEAR_M)
+    zone = footprint.buffer(smear_m(mesh))
     return SiteModel(tuple(solids), ground, surface, zone, base, tuple(notes))
+
+
+def smear_m(mesh: trimesh.Trimesh | None) -> float:
+    """How far outside the footprint the mesh's view of the target's walls may reach: a DSM smears a
+    wall over one of its cells (its median edge), and the raster adds one of its own."""
+    if mesh is None or not len(mesh.edges_unique):
+        return SMEAR_M
+    edge = float(np.median(mesh.edges_unique_length))
+    return max(SMEAR_M, 1.5 * edge + CELL_M)
 
 
 def _terrain(
@@ -446,7 +458,7 @@ def _terrain(
     cols: _Columns | None,
     dem: DemGrid | None,
     footprint: BaseGeometry,
-    mesh_bounds: FloatArray | None,
+    mesh: trimesh.Trimesh | None,
     notes: list[str],
 ) -> Raster | None:
     """The ground: the DEM where given, else the mesh's lowest surface filtered, else None (flat)."""
@@ -455,9 +467,9 @@ def _terrain(
         g = Raster(dem.x0, dem.y0, dem.res, dem.z).sample(np.column_stack([xs.ravel(), ys.ravel()]))
         notes.append(f"ground from the DEM ({dem.res:g} m)")
         return Raster(grid.x0, grid.y0, grid.res, g.reshape(xs.shape))
-    if cols is None or mesh_bounds is None:
+    if cols is None or mesh is None:
         return None
-    (mx0, my0, _), (mx1, my1, _) = mesh_bounds
+    (mx0, my0, _), (mx1, my1, _) = mesh.bounds
     inside = (xs >= mx0) & (xs <= mx1) & (ys >= my0) & (ys <= my1)
     covered = float(cols.has_data[inside].mean()) if inside.any() else 0.0
     if covered < MESH_GROUND_COVERAGE:
@@ -466,6 +478,6 @@ def _terrain(
             "it, flat ground at z = 0 assumed"
         )
         return None
-    hidden = shapely.contains_xy(footprint.buffer(SMEAR_M + grid.res), xs, ys)
+    hidden = shapely.contains_xy(footprint.buffer(smear_m(mesh) + grid.res), xs, ys)
     notes.append(f"ground from the mesh's lowest surface (target filled from round it, {DTM_WINDOW_M:.0f} m opening)")
     return Raster(grid.x0, grid.y0, grid.res, _ground_from_surface(cols.lowest, hidden))

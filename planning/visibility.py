@@ -29,11 +29,12 @@ from planning.geometry import (
 )
 from planning.patches import Patches
 
-__all__ = ["HEADING_STEP_DEG", "Candidates", "candidates", "pose_fans", "visibility_matrix"]
+__all__ = ["HEADING_STEP_DEG", "Candidates", "HeightOccluder", "candidates", "pose_fans", "visibility_matrix"]
 
 HEADING_STEP_DEG = 10.0  # heading samples within +-max_view_angle
-PATCH_LIFT_M = 0.02  # sight lines end this far in front of the wall
+PATCH_LIFT_M = 0.1  # sight lines end this far in front of the wall (more than the occluders are simplified)
 OCCLUDER_SIMPLIFY_M = 0.05  # occluder outlines are simplified this much before the sight-line tests
+HEIGHT_END_SKIP_M = 0.3  # a 2.5-D sight line is not tested over its last stretch before the wall
 VERTICAL_MARGIN_RAD = math.radians(0.5)  # rows must sit this far inside the vertical field of view
 
 
@@ -78,10 +79,12 @@ def pose_fans(
     max_view_angle_deg: float,
     patches: Patches | None = None,
     max_range_m: float | None = None,
+    aims: FloatArray | None = None,
 ) -> Candidates:
     """Candidate poses at positions ``pos`` (arc positions ``s``): a fan of headings about the
     direction to the nearest target wall, and a second fan where another wall faces the position
-    from a clearly different direction."""
+    from a clearly different direction, or towards the position's ``aims`` point where given (an
+    oblique view past an obstacle, aimed at the patch it was found for; NaN rows: none)."""
     n = len(pos)
     walls = shapely.union_all([shapely.LinearRing(r) for r in targets])
     near = shapely.get_coordinates(shapely.shortest_line(shapely.points(pos), walls))[1::2]
@@ -105,11 +108,49 @@ def pose_fans(
         j = np.argmin(masked, axis=1)
         has = np.isfinite(masked[np.arange(n), j])
         second[has] = bearing[np.arange(n), j][has]
+    if aims is not None:
+        aimed = np.isfinite(aims).all(axis=1)
+        second[aimed] = np.arctan2(aims[aimed, 1] - pos[aimed, 1], aims[aimed, 0] - pos[aimed, 0])
     fans = [base[:, None] + offsets[None, :], second[:, None] + offsets[None, :]]
     headings = np.concatenate(fans, axis=1)  # (n, 2H), NaN where there is no second wall
     keep = np.isfinite(headings)
     pos_index = np.repeat(np.arange(n), keep.sum(axis=1))
     return Candidates(pos, s, pos_index, headings[keep])
+
+
+@dataclass(frozen=True)
+class HeightOccluder:
+    """A 2.5-D occluder: surface heights on cell centres (NaN / -inf: nothing), the camera's
+    altitude and, per patch, the lowest and highest row a sight line must reach unblocked."""
+
+    x0: float
+    y0: float
+    res: float
+    z: FloatArray  # (ny, nx)
+    camera_z_m: float
+    rows_m: FloatArray  # (P, 2): lowest and highest row of each patch
+
+    def blocked(self, start: FloatArray, ends: FloatArray, rows: FloatArray) -> npt.NDArray[np.bool_]:
+        """Per end point: the surface rises above the sight line to its lowest or its highest row.
+
+        The line is sampled every half cell, the last ``HEIGHT_END_SKIP_M`` before the wall left
+        out (the wall's own smeared cells are not in the surface, but their neighbours may be).
+        """
+        vec = ends - start
+        length = np.hypot(vec[:, 0], vec[:, 1])
+        n = max(int(np.ceil(float(length.max(initial=0.0)) / (0.5 * self.res))), 2)
+        t = np.linspace(0.0, 1.0, n)[None, :]
+        usable = t * length[:, None] < length[:, None] - HEIGHT_END_SKIP_M
+        xs = start[0] + vec[:, 0:1] * t
+        ys = start[1] + vec[:, 1:2] * t
+        cols = np.clip(np.round((xs - self.x0) / self.res).astype(int), 0, self.z.shape[1] - 1)
+        rws = np.clip(np.round((ys - self.y0) / self.res).astype(int), 0, self.z.shape[0] - 1)
+        surface = self.z[rws, cols]
+        out = np.zeros(len(ends), bool)
+        for r in (0, 1):
+            line = self.camera_z_m + (rows[:, r : r + 1] - self.camera_z_m) * t
+            out |= (usable & (surface > line)).any(axis=1)
+        return out
 
 
 def geometric_visibility(
@@ -120,11 +161,15 @@ def geometric_visibility(
     max_range_m: float | None,
     max_incidence_deg: float | None,
     dz_m: float | FloatArray = 0.0,
+    heights: HeightOccluder | None = None,
 ) -> npt.NDArray[np.bool_]:
     """(M, P) heading-independent visibility: facing, range, incidence and line of sight.
 
     Range and incidence are checked in 3-D for the wall row ``dz_m`` above or below the flight
-    altitude (the layer's farthest row), so every row the layer answers for passes them.
+    altitude (the layer's farthest row), so every row the layer answers for passes them. Line
+    of sight is tested in plan view against ``occluders`` (the walls, declared obstacles: full
+    height), and in 3-D against ``heights`` (a reconnaissance mesh's surface: a hedge, a car or
+    a low crown edge below the sight line does not hide the wall).
     """
     vec = patches.centres[None, :, :] - positions[:, None, :]  # camera -> patch
     dist = np.hypot(vec[..., 0], vec[..., 1])
@@ -137,6 +182,11 @@ def geometric_visibility(
         ok &= dist3 <= max_range_m
     if max_incidence_deg is not None:
         ok &= cos_inc * dist / np.maximum(dist3, 1e-9) >= math.cos(math.radians(max_incidence_deg))
+    if heights is not None:
+        for m in range(len(positions)):
+            pj = np.flatnonzero(ok[m])
+            if len(pj):
+                ok[m, pj[heights.blocked(positions[m], patches.centres[pj], heights.rows_m[pj])]] = False
     ea, eb = edges_of(occluders.simplify(OCCLUDER_SIMPLIFY_M) if not occluders.is_empty else occluders)
     if len(ea) == 0:
         return ok
@@ -169,6 +219,7 @@ def visibility_matrix(
     pitch_deg: float = 0.0,
     dz_down_m: float | FloatArray = 0.0,
     dz_up_m: float | FloatArray = 0.0,
+    heights: HeightOccluder | None = None,
 ) -> npt.NDArray[np.bool_]:
     """(C, P) boolean: candidate pose c sees patch p under the chosen visibility model.
 
@@ -184,6 +235,7 @@ def visibility_matrix(
         max_range_m=max_range_m if strict else None,
         max_incidence_deg=max_incidence_deg if strict else None,
         dz_m=np.maximum(dz_down_m, dz_up_m) if strict else 0.0,
+        heights=heights,
     )
     pos = cands.positions[cands.pos_index]
     vec = patches.centres[None, :, :] - pos[:, None, :]
