@@ -67,7 +67,7 @@ SMEAR_M = 1.5  # the DSM's target walls smear at least this far outside the foot
 DTM_WINDOW_M = 20.0  # the ground filter removes anything (but the target) not holding a square this wide
 DTM_SMOOTH_M = 3.0
 MESH_GROUND_COVERAGE = 0.8  # a mesh covering less of the modelled area has no ground surface to read
-RING_OUT_M = SMEAR_M + 0.5  # the building's ground is read this far outside its footprint
+RING_OUT_M = 0.5  # the ground under a footprint is read this far outside it (the walls' foot)
 
 Kind = Literal["building", "obstacle", "terrain"]
 
@@ -382,17 +382,13 @@ class DeclaredPart:
 
 
 def _ring_ground(ground: Raster | None, footprint: BaseGeometry, how: str, fallback: float) -> float:
-    """The lowest or highest ground just outside ``footprint``."""
+    """The lowest or highest ground at the foot of ``footprint``'s walls (``RING_OUT_M`` out)."""
     if ground is None:
         return 0.0
-    ring = (
-        footprint.buffer(RING_OUT_M).exterior
-        if isinstance(footprint.buffer(RING_OUT_M), shapely.Polygon)
-        else None
-    )
-    if ring is None:
-        ring = shapely.union_all([p.exterior for p in shapely.get_parts(footprint.buffer(RING_OUT_M))])
-    pts = shapely.get_coordinates(shapely.segmentize(ring, ground.res))
+    rings = [p.exterior for p in shapely.get_parts(footprint.buffer(RING_OUT_M)) if isinstance(p, shapely.Polygon)]
+    if not rings:
+        return fallback
+    pts = shapely.get_coordinates(shapely.segmentize(shapely.union_all(rings), ground.res))
     z = ground.sample(pts)
     z = z[np.isfinite(z)]
     if len(z) == 0:
