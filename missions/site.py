@@ -795,7 +795,7 @@ def _read_dem(site: SiteFile, frame: LocalFrame) -> DemGrid:
     except Exception as exc:  # pyproj raises several kinds for an unusable CRS: one boundary
         raise SiteError(f"unusable CRS: {exc}".splitlines()[0], source=str(path), field="dem") from exc
     inverse = ~transform
-    cols, rows = inverse * (np.asarray(ex), np.asarray(ey))
+    cols, rows = inverse @ (np.asarray(ex), np.asarray(ey))
     from scipy import ndimage
 
     filled = np.where(np.isfinite(band), band, np.nanmean(band))

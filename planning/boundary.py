@@ -20,7 +20,7 @@ from planning.scene import Scene
 
 __all__ = ["MeshSlice", "building_at", "clearance_building_at", "footprint_all", "roof_surfaces", "slice_mesh"]
 
-ROOF_STEP_M = 0.25  # levels whose tops differ less than this share one roof surface
+ROOF_STEP_M = 0.25  # levels whose tops differ by less than this (in a chain) share one roof surface
 
 OPEN_WALL_HALF_WIDTH_M = 0.25  # open (unclosable) section lines become walls this thick
 SNAP_DECIMALS = 5  # section end points are rounded to 10 um before they are joined
@@ -137,11 +137,17 @@ def roof_surfaces(scene: Scene) -> list[tuple[float, BaseGeometry]]:
     mesh has one: its whole footprint at its top."""
     if not scene.levels:
         return [(scene.building_top_m, footprint_all(scene))]
-    tops = sorted({round(lv.height_m / ROOF_STEP_M) * ROOF_STEP_M for lv in scene.levels}, reverse=True)
+    groups: list[list[float]] = []
+    for h in sorted({lv.height_m for lv in scene.levels}, reverse=True):
+        if groups and groups[-1][-1] - h <= ROOF_STEP_M:
+            groups[-1].append(h)
+        else:
+            groups.append([h])
     out: list[tuple[float, BaseGeometry]] = []
-    for top in tops:
-        mine = [lv for lv in scene.levels if abs(lv.height_m - top) <= ROOF_STEP_M / 2 + 1e-9]
-        higher = [lv.footprint for lv in scene.levels if lv.height_m > top + ROOF_STEP_M / 2]
+    for heights in groups:
+        top, bottom = heights[0], heights[-1]
+        mine = [lv for lv in scene.levels if bottom - 1e-9 <= lv.height_m <= top + 1e-9]
+        higher = [lv.footprint for lv in scene.levels if lv.height_m > top + 1e-9]
         exposed = shapely.union_all([lv.footprint for lv in mine])
         if higher:
             exposed = exposed.difference(shapely.union_all(higher))

@@ -24,7 +24,7 @@ __all__ = ["GRID_MAX_CELLS", "GRID_RESOLUTION_M", "ClearanceGrid", "fm2_route", 
 
 GRID_RESOLUTION_M = 0.4  # preferred grid cell size
 GRID_MAX_CELLS = 400_000  # the cell size grows for large sites to keep FMM under ~0.3 s
-EXACT_BAND_M = 4.5  # cells with less clearance than this get exact distances (farther: a lower bound)
+EXACT_BAND_M = 6.0  # cells with less clearance than this get exact distances (farther: a lower bound)
 FORBID_MARGIN_M = 0.05  # cells need min clearance + half a cell + this: legs between cell centres stay clear
 MIN_SPEED = 0.02  # speed floor of free cells (FM^2 speed is clearance / saturation)
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])

@@ -30,7 +30,7 @@ from planning.legs import FlownItem, Legs, access_route, leg_is_clear, order_and
 from planning.obstacles import ObstacleMap, obstacle_map
 from planning.offset import OffsetLoop, offset_loops
 from planning.patches import Patches, wall_patches
-from planning.roof import lawnmower
+from planning.roof import RoofLines, lawnmower
 from planning.safe_path import CLEARANCE_MARGIN_M, SafePath, find_bays, safe_loop
 from planning.scene import Scene
 from planning.solvers import Selection, paper_photo_count, solve
@@ -539,6 +539,25 @@ def _roof_plans(scene: Scene) -> list[tuple[float, float, BaseGeometry]]:
     return plans
 
 
+SPOT_OFFSET_M = 0.5  # the K photos over a small roof piece stand this far round its centre
+
+
+def _roof_spots(area: BaseGeometry, lines: RoofLines, k: int, bad: BaseGeometry) -> FloatArray:
+    """K nadir photos over every roof piece smaller than one lawnmower cell (a light well seen only
+    from nearly straight above, a sliver between lines), where they may stand."""
+    cell = lines.line_spacing_m * lines.photo_spacing_m
+    out = []
+    for piece in shapely.get_parts(area):
+        if piece.area >= cell:
+            continue
+        centre = np.asarray(piece.representative_point().coords[0])
+        angles = np.arange(k) * 2.0 * math.pi / k
+        ring = centre + SPOT_OFFSET_M * np.column_stack([np.cos(angles), np.sin(angles)])
+        ok = ~shapely.contains_xy(bad, ring[:, 0], ring[:, 1]) if not bad.is_empty else np.ones(k, bool)
+        out += list(ring[ok])
+    return np.array(out).reshape(-1, 2)
+
+
 def _roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResult], list[str]]:
     """One lawnmower mission per roof plan (``_roof_plans``): "roof", then "roof-2", ..."""
     results: list[MissionResult] = []
@@ -577,6 +596,11 @@ def _roof_mission(
     if not keep.all():
         notes.append(f"{mid}: {int((~keep).sum())} photo positions dropped near obstacles")
     pos, head = lines.positions[keep], lines.headings[keep]
+    spots = _roof_spots(area, lines, plan.k, bad)
+    if len(spots):
+        pos = np.vstack([pos, spots])
+        head = np.concatenate([head, np.full(len(spots), head[-1] if len(head) else 0.0)])
+        notes.append(f"{mid}: {len(spots)} photos over roof pieces smaller than a lawnmower cell (light wells, slivers)")
     _, uniq = np.unique(np.round(pos, 6), axis=0, return_index=True)
     order = np.sort(uniq)
     pos, head = pos[order], head[order]
@@ -783,10 +807,11 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
         roofs, roof_notes = _roof_missions(scene, takeoff)
         notes += roof_notes
         results += roofs
+    if not results:
+        raise PlanningError(f"{scene.name}: no mission could be planned safely; see: " + "; ".join(notes[-3:]))
     if not any(r.kind is MissionKind.WALL for r in results):
-        raise PlanningError(
-            f"{scene.name}: no wall mission could be planned safely; see: " + "; ".join(notes[-3:])
-        )
+        # what can be flown is planned, and the rest reported: the roof alone still helps a model
+        notes.append("no wall mission could be planned safely: the survey holds the roof only (see the notes above)")
     survey = build_survey(scene, results, takeoff, notes)
     _check_clearance(survey)
     return PlanDetails(survey, walls_out, takeoff)

@@ -10,6 +10,7 @@ from planning.evaluate import Evaluation, baseline_photos, evaluate_photos, eval
 from planning.pipeline import PlanDetails, plan_details
 from planning.plotting import plot_mission, plot_overview
 from planning.scene import Scene
+from planning.shortfall import shortfall
 
 __all__ = ["report_markdown", "write_report"]
 
@@ -44,9 +45,15 @@ def _mission_table(survey: Survey) -> list[str]:
 
 
 def report_markdown(
-    survey: Survey, ours: Evaluation | None, base: Evaluation | None, pictures: list[str]
+    survey: Survey,
+    ours: Evaluation | None,
+    base: Evaluation | None,
+    pictures: list[str],
+    site_model: list[str] | None = None,
+    unseen: list[str] | None = None,
 ) -> str:
-    """The report text."""
+    """The report text; ``site_model`` says what the obstacle model holds, ``unseen`` what the plan
+    leaves short of K views and why (``planning.shortfall``)."""
     k = survey.plan.k
     walls = [m for m in survey.missions if m.kind is MissionKind.WALL]
     lines = [
@@ -86,6 +93,10 @@ def report_markdown(
                 f"This plan uses {100.0 * ours.photo_count / max(base.photo_count, 1):.0f}% of the baseline's photos.",
             ]
         lines.append("")
+    if site_model:
+        lines += ["## Site model", "", *[f"- {n}" for n in site_model], ""]
+    if unseen:
+        lines += ["## What was not seen, and why", "", *unseen, ""]
     lines += ["## Missions", "", *_mission_table(survey), ""]
     stage_rows = [
         "| mission | "
@@ -131,6 +142,14 @@ def write_report(
         pictures.append(plot_mission(out / f"plan-{m.id}.png", m, details.walls.get(m.id), take).name)
     ours = evaluate_survey(survey, scene) if evaluate else None
     base = evaluate_photos(scene, baseline_photos(scene)) if evaluate else None
+    plan = survey.plan
+    unseen = shortfall(details.walls, plan.k, plan.range_m, plan.max_incidence_deg).lines(plan.k)
+    if ours is not None:
+        unseen.append(
+            f"Share of the wall any plan could see (free space in front at the flight clearance, "
+            f"`planning.evaluate`): {_pct(ours.observable_fraction)} %."
+        )
     path = out / "report.md"
-    path.write_text(report_markdown(survey, ours, base, pictures), encoding="utf-8")
+    text = report_markdown(survey, ours, base, pictures, scene.site_model.summary(), unseen)
+    path.write_text(text, encoding="utf-8")
     return path

@@ -266,19 +266,18 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
     count = np.bincount(ray, minlength=n_rays)
     first = np.concatenate([[0], np.cumsum(count)[:-1]])
     has = count > 0
-    lowest = np.full(n_rays, np.nan)
+    nth = _nth_lowest(z, first, count, 3)  # (n_rays, 3): the three lowest hits, NaN where fewer
     highest = np.full(n_rays, np.nan)
-    second = np.full(n_rays, np.nan)
-    lowest[has] = z[first[has]]
     highest[has] = z[first[has] + count[has] - 1]
-    two = count >= 2
-    second[two] = z[first[two] + 1]
     odd = (count % 2) == 1
-    # the gap under an elevated part: odd counts hit the ground last (gap lowest..second),
-    # even counts have no ground under them (gap from the ground, unknown here, up to lowest)
-    gap_lo = np.where(odd, lowest, -np.inf)
-    gap_hi = np.where(odd, second, lowest)
-    gap_ok = np.where(odd, count >= 3, count >= 2)
+    # parity from above: hits pair into occupied intervals; an odd count's lowest hit is the top of
+    # the ground (occupied down to -inf). The lowest free gap above the ground column is kept:
+    # odd n >= 3: ground a0, gap (a0, a1); even n >= 4: a closed slab (a0, a1), gap (a1, a2);
+    # even n == 2: one closed solid and no ground under it in the mesh: a column, no gap.
+    gap_lo = np.where(odd, nth[:, 0], nth[:, 1])
+    gap_hi = np.where(odd, nth[:, 1], nth[:, 2])
+    gap_ok = np.where(odd, count >= 3, count >= 4)
+    lowest = np.where(odd | (count == 2), nth[:, 0], nth[:, 1])
 
     def per_cell(values: FloatArray) -> FloatArray:
         return values.reshape(ny, nx, n_sub)
@@ -300,6 +299,15 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
         lowest=np.where(cell_has & np.isfinite(low), low, np.nan),
         has_data=cell_has,
     )
+
+
+def _nth_lowest(z: FloatArray, first: np.ndarray, count: np.ndarray, n: int) -> FloatArray:
+    """Per ray, its ``n`` lowest hits (``z`` sorted by ray, then height), NaN where it has fewer."""
+    out = np.full((len(count), n), np.nan)
+    for k in range(n):
+        sel = count > k
+        out[sel, k] = z[first[sel] + k]
+    return out
 
 
 def _bin_vertices(mesh: trimesh.Trimesh, grid: Raster, top: FloatArray) -> FloatArray:
