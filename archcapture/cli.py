@@ -2,7 +2,8 @@
 
 Each package contributes its own sub-commands through ``register(subparsers)`` in its ``cli``
 module, so this file only assembles them. ``sim`` runs the simulator as its own process
-(``python -m simulator``): no production code imports ``simulator``.
+(``python -m simulator``): no production code imports ``simulator``. ``plan`` also writes the
+3-D view: planning may not import the viewer, so the hook that joins them lives here.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import os
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from archcapture import __version__
 from missions.errors import ArchcaptureError
@@ -20,7 +22,27 @@ from missions.errors import ArchcaptureError
 __all__ = ["build_parser", "main"]
 
 # Modules whose register(subparsers) adds sub-commands, in the order --help lists them.
-COMMAND_MODULES = ("planning.cli", "executor.cli", "missions.cli", "archcapture.demo")
+COMMAND_MODULES = ("planning.cli", "viewer.cli", "executor.cli", "missions.cli", "archcapture.demo")
+
+
+def _write_view(planned: Any) -> None:
+    """``plan``'s hook: the planner's scene and 3-D check, as the viewer's types, to the 3-D view."""
+    from viewer.inputs import Coverage, Solid, ViewInput
+    from viewer.view import write_planned_view
+
+    scene, check = planned.scene, planned.check
+    coverage = ()
+    if check is not None and check.centres is not None and check.normals is not None:
+        coverage = (Coverage(check.centres, check.normals, check.views, planned.survey.plan.k),)
+    view = ViewInput(
+        planned.survey,
+        building=tuple(Solid(s.footprint, s.min_height_m, s.height_m, s.label) for s in scene.levels),
+        obstacles=tuple(Solid(s.footprint, s.min_height_m, s.height_m, s.label) for s in scene.obstacles),
+        building_mesh=scene.building_mesh,
+        site_mesh=scene.site_mesh,
+        coverage=coverage,
+    )
+    write_planned_view(view, planned.out)
 
 
 def _run_simulator(args: argparse.Namespace) -> int:
@@ -52,7 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module_name in COMMAND_MODULES:
         register: Callable[..., None] = importlib.import_module(module_name).register
-        register(subparsers)
+        if module_name == "planning.cli":
+            register(subparsers, on_planned=_write_view)
+        else:
+            register(subparsers)
     _add_sim(subparsers)
     return parser
 

@@ -1,18 +1,73 @@
-"""Sub-command ``plan``: site file in, survey, flight plans, report and pictures out."""
+"""Sub-command ``plan``: site file in, survey, flight plans, report and pictures out.
+
+Stages, each with a progress bar on a terminal (plain lines on stdout otherwise): plan the
+layers, write the survey and flight plans (after the safety check), then the report: its
+pictures are drawn in worker processes while this process runs the 3-D check and the caller's
+``on_planned`` hook (the ``archcapture`` CLI writes the 3-D view there; planning does not know
+the viewer).
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
 
 from pydantic import ValidationError
 
 from missions.errors import InputError
-from missions.model import PlanSettings
+from missions.model import PlanSettings, Survey
 from planning.solvers import SOLVERS
 
-__all__ = ["register", "run_plan"]
+if TYPE_CHECKING:
+    from planning.evaluate import Evaluation
+    from planning.scene import Scene
+
+__all__ = ["REPORT_MODES", "Planned", "Progress", "register", "run_plan"]
+
+REPORT_MODES = ("full", "fast", "none")  # full: pictures + 3-D check + baseline; fast: the check only
+
+
+@dataclass(frozen=True)
+class Planned:
+    """What a finished plan hands to the ``on_planned`` hook: the survey, its scene, the 3-D check."""
+
+    out: Path
+    survey: Survey
+    scene: Scene
+    check: Evaluation | None
+
+
+class Progress:
+    """Stage progress: tqdm bars on a terminal, one plain line per finished stage otherwise."""
+
+    def __init__(self, *, enabled: bool, terminal: bool, stream: TextIO | None = None) -> None:
+        self.enabled, self.terminal = enabled, terminal
+        self.stream = stream if stream is not None else (sys.stderr if terminal else sys.stdout)
+        self._bar: Any = None
+        self._t0 = time.perf_counter()
+
+    def done(self, stage: str, seconds: float, detail: str = "") -> None:
+        """A stage finished."""
+        if self.enabled:
+            extra = f": {detail}" if detail else ""
+            print(f"plan: {stage} done in {seconds:.1f} s{extra}", file=self.stream, flush=True)
+
+    def pictures(self, done: int, total: int) -> None:
+        """``done`` of ``total`` pictures drawn (a bar on a terminal; silent otherwise)."""
+        if not (self.enabled and self.terminal):
+            return
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, desc="pictures", unit="fig", file=self.stream, leave=False)
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self._bar.close()
 
 
 def _settings(base: PlanSettings, args: argparse.Namespace) -> PlanSettings:
@@ -32,44 +87,74 @@ def _settings(base: PlanSettings, args: argparse.Namespace) -> PlanSettings:
         raise InputError(err["msg"], source="command line", field=f"--{field.replace('_', '-')}") from exc
 
 
-def run_plan(args: argparse.Namespace) -> int:
+def run_plan(args: argparse.Namespace, on_planned: Callable[[Planned], None] | None = None) -> int:
     """Load the site, plan, write every output; print where they went."""
     import dataclasses
 
+    from missions.export.outputs import write_outputs
     from planning.pipeline import plan_details
-    from planning.report import write_report
     from planning.scene import load_scene
 
+    report_mode = "none" if args.no_report else args.report
+    terminal = sys.stderr.isatty()
+    progress = Progress(enabled=not args.no_progress, terminal=terminal)
+    t0 = time.perf_counter()
     scene = load_scene(args.site)
     scene = dataclasses.replace(scene, plan=_settings(scene.plan, args))
-    progress = not args.no_progress and sys.stderr.isatty()
-    details = plan_details(scene, progress=progress)
+    details = plan_details(scene, progress=progress.enabled and terminal)
     survey = details.survey
+    progress.done("planning", time.perf_counter() - t0, f"{len(survey.missions)} missions")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     flights = "?"
-    try:
-        from missions.export.outputs import write_outputs
-    except ImportError:  # pragma: no cover - the exporter ships with the foundation
-        (out / "survey.json").write_text(survey.model_dump_json(indent=2), encoding="utf-8")
-    else:
-        files = write_outputs(survey, out)
+
+    def outputs(check: Evaluation | None) -> None:
+        nonlocal flights
+        t = time.perf_counter()
+        files = write_outputs(survey, out)  # refuses (nothing written) unless every flight is safe
         flights = str(len(files.flights))
-    report = write_report(survey, scene, out, details, evaluate=not args.no_evaluate)
+        progress.done("survey and flight plans", time.perf_counter() - t, f"{flights} flights")
+        if on_planned is not None:
+            t = time.perf_counter()
+            on_planned(Planned(out, survey, scene, check))
+            progress.done("3-D view", time.perf_counter() - t)
+
+    report: Path | None = None
+    if report_mode == "none":
+        outputs(None)
+    else:
+        from planning.report import write_report
+
+        report = write_report(
+            survey,
+            scene,
+            out,
+            details,
+            evaluate=not args.no_evaluate,
+            baseline=report_mode == "full",
+            pictures=report_mode == "full",
+            meanwhile=outputs,
+            on_stage=lambda stage, seconds: progress.done(stage, seconds),
+            on_picture=progress.pictures,
+        )
     photos = len(survey.photo_ids)
-    print(
-        f"planned {len(survey.missions)} missions, {photos} photos, {flights} flights -> {out} (report: {report})"
-    )
+    where = f" (report: {report})" if report is not None else ""
+    print(f"planned {len(survey.missions)} missions, {photos} photos, {flights} flights -> {out}{where}")
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``plan``."""
+def register(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+    *,
+    on_planned: Callable[[Planned], None] | None = None,
+) -> None:
+    """Add ``plan``; ``on_planned`` runs after the survey is written (the 3-D view)."""
     parser = subparsers.add_parser(
         "plan",
         help="plan a survey of a site: safe paths, camera poses, flight plans and a report",
         description="Plan wall layers and a roof lawnmower for the building in SITE and write survey.json, "
-        "plans/flight-NN.plan (+ .waypoints), missions/, survey.kml, survey.geojson, report.md and pictures to OUT.",
+        "plans/flight-NN.plan (+ .waypoints), missions/, survey.kml, survey.geojson, report.md and pictures, "
+        "scene.glb and viewer.html (the 3-D view) to OUT.",
     )
     parser.add_argument("site", help="site file (YAML or JSON)")
     parser.add_argument("-o", "--out", required=True, help="output folder (created; plans/ is replaced)")
@@ -80,8 +165,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--seed", type=int, help="random seed (GA)")
     parser.add_argument("--visibility", choices=("strict", "paper"), help="visibility model")
     parser.add_argument("--photos-per-mission", type=int, help="fixed N per mission for greedy/exact/ga")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars or stage lines")
     parser.add_argument(
         "--no-evaluate", action="store_true", help="skip the independent 3-D check in the report"
     )
-    parser.set_defaults(func=run_plan)
+    parser.add_argument(
+        "--report",
+        choices=REPORT_MODES,
+        default="full",
+        help="full (default): pictures, 3-D check and baseline; fast: report.md with the plan's 3-D check "
+        "only, no pictures; none: no report",
+    )
+    parser.add_argument("--no-report", action="store_true", help="the same as --report none")
+
+    def run(args: argparse.Namespace) -> int:
+        return run_plan(args, on_planned)
+
+    parser.set_defaults(func=run)

@@ -9,8 +9,9 @@ its frustum (from heading, gimbal pitch and both fields of view), within range (
 Walls that face another part of the building or a neighbour closer than 0.6 m (party walls, slivers
 between building parts) are not wall and are left out. A wall whose space in front, at the flight
 clearance (min clearance + GPS error), is not flyable (closer than min clearance to a solid: a
-light well, a notch between parts, a slot) is *unobservable*: no safe camera stands in front of it. Fractions are given over the observable
-wall area, and the observable share of all wall area is reported beside them.
+light well, a notch between parts, a slot) is *unobservable*: no safe camera stands in front of
+it. Fractions are given over the observable wall area, and the observable share of all wall area
+is reported beside them.
 
 The baseline is QGroundControl Structure Scan style: at every layer altitude, the paper's N
 photos evenly spaced along the plain offset loop, each facing the nearest wall.
@@ -43,9 +44,12 @@ from planning.scene import Scene
 from planning.solvers import paper_photo_count
 
 __all__ = [
+    "CheckScene",
     "Evaluation",
     "Photo",
     "baseline_photos",
+    "check_scene",
+    "count_views",
     "evaluate_photos",
     "evaluate_survey",
     "observable",
@@ -85,6 +89,8 @@ class Evaluation:
     areas: npt.NDArray[np.float64]
     area_fraction: tuple[float, ...]  # index k-1: fraction of observable wall area seen by >= k photos
     observable_fraction: float = 1.0  # observable share of all wall area
+    centres: FloatArray | None = None  # (N, 3) the patches counted, for pictures and the 3-D view
+    normals: FloatArray | None = None  # (N, 3)
 
     def fraction(self, k: int) -> float:
         """Wall area fraction seen by at least ``k`` photos."""
@@ -191,49 +197,96 @@ def scene_mesh(scene: Scene) -> trimesh.Trimesh:
     return trimesh.util.concatenate(parts)
 
 
-def evaluate_photos(
-    scene: Scene, photos: Sequence[Photo], *, mesh: trimesh.Trimesh | None = None
-) -> Evaluation:
-    """Count, for every wall patch, the photos that see it (strict 3-D model)."""
+@dataclass(frozen=True)
+class CheckScene:
+    """What every 3-D check of one site shares: the ray-casting mesh and the observable wall patches.
+
+    Building the Embree scene and finding the observable wall cost more than checking a few
+    hundred photos, so the plan's check and the baseline's (and the 3-D view) use one of these.
+    """
+
+    mesh: trimesh.Trimesh
+    centres: FloatArray  # (N, 3) observable wall patch centres
+    normals: FloatArray  # (N, 3) their outward normals
+    areas: FloatArray  # (N,) their areas (m2)
+    all_area_m2: float  # all wall area, observable or not
+
+
+def check_scene(scene: Scene, *, mesh: trimesh.Trimesh | None = None) -> CheckScene:
+    """The shared part of every check of ``scene`` (the mesh is built unless given)."""
     centres, normals, areas = wall_patches_3d(scene)
     seeable = observable(scene, centres, normals)
-    all_area = float(areas.sum())
-    centres, normals, areas = centres[seeable], normals[seeable], areas[seeable]
-    views = np.zeros(len(centres), np.int64)
-    mesh = mesh if mesh is not None else scene_mesh(scene)
+    return CheckScene(
+        mesh if mesh is not None else scene_mesh(scene),
+        centres[seeable],
+        normals[seeable],
+        areas[seeable],
+        float(areas.sum()),
+    )
+
+
+def _in_frustum(scene: Scene, ph: Photo, centres: FloatArray, normals: FloatArray) -> npt.NDArray[np.intp]:
+    """Indices of the patches inside the photo's frustum, in range and not too oblique."""
     cam = scene.camera
     max_range = RANGE_FACTOR * scene.plan.distance_m
     tan_h, tan_v = math.tan(math.radians(cam.hfov_deg) / 2), math.tan(math.radians(cam.vfov_deg) / 2)
     cos_inc = math.cos(math.radians(MAX_INCIDENCE_DEG))
+    psi, th = math.radians(ph.heading_deg), math.radians(ph.pitch_deg)
+    f = np.array([math.cos(th) * math.sin(psi), math.cos(th) * math.cos(psi), math.sin(th)])
+    r = np.array([math.cos(psi), -math.sin(psi), 0.0])
+    u = np.cross(r, f)
+    v = centres - np.array([ph.x, ph.y, ph.z])
+    dist = np.linalg.norm(v, axis=1)
+    zc = v @ f
+    ok = (zc > 1e-6) & (dist <= max_range)
+    ok &= np.abs(v @ r) <= tan_h * zc
+    ok &= np.abs(v @ u) <= tan_v * zc
+    ok &= -(np.einsum("ij,ij->i", v, normals)) >= cos_inc * dist
+    return np.flatnonzero(ok)
+
+
+def count_views(
+    scene: Scene, photos: Sequence[Photo], mesh: trimesh.Trimesh, centres: FloatArray, normals: FloatArray
+) -> npt.NDArray[np.int64]:
+    """For every patch, the photos that see it: inside the frustum, and the ray to it hits nothing first.
+
+    Every photo's rays go to Embree in one call (one call per photo cost more than the casting);
+    the first hit along a ray decides, which is the same as "any hit before the patch".
+    """
+    views = np.zeros(len(centres), np.int64)
+    origins, targets, patch = [], [], []
     for ph in photos:
-        psi, th = math.radians(ph.heading_deg), math.radians(ph.pitch_deg)
-        f = np.array([math.cos(th) * math.sin(psi), math.cos(th) * math.cos(psi), math.sin(th)])
-        r = np.array([math.cos(psi), -math.sin(psi), 0.0])
-        u = np.cross(r, f)
-        origin = np.array([ph.x, ph.y, ph.z])
-        v = centres - origin
-        dist = np.linalg.norm(v, axis=1)
-        zc = v @ f
-        ok = (zc > 1e-6) & (dist <= max_range)
-        ok &= np.abs(v @ r) <= tan_h * zc
-        ok &= np.abs(v @ u) <= tan_v * zc
-        ok &= -(np.einsum("ij,ij->i", v, normals)) >= cos_inc * dist
-        idx = np.flatnonzero(ok)
-        if len(idx) == 0:
-            continue
-        target = centres[idx] + RAY_EPS_M * normals[idx]
-        dirs = target - origin
-        tdist = np.linalg.norm(dirs, axis=1)
-        dirs = dirs / tdist[:, None]
-        locs, ray_idx, _ = mesh.ray.intersects_location(
-            np.tile(origin, (len(idx), 1)), dirs, multiple_hits=True
-        )
-        blocked = np.zeros(len(idx), bool)
-        if len(ray_idx):
-            hit_d = np.linalg.norm(locs - origin, axis=1)
-            early = hit_d < tdist[ray_idx] - RAY_EPS_M
-            blocked[np.unique(ray_idx[early])] = True
-        views[idx[~blocked]] += 1
+        idx = _in_frustum(scene, ph, centres, normals)
+        if len(idx):
+            origins.append(np.tile([ph.x, ph.y, ph.z], (len(idx), 1)))
+            targets.append(centres[idx] + RAY_EPS_M * normals[idx])
+            patch.append(idx)
+    if not patch:
+        return views
+    origin, target, idx = np.vstack(origins), np.vstack(targets), np.concatenate(patch)
+    dirs = target - origin
+    tdist = np.linalg.norm(dirs, axis=1)
+    dirs = dirs / tdist[:, None]
+    locs, ray_idx, _ = mesh.ray.intersects_location(origin, dirs, multiple_hits=False)
+    blocked = np.zeros(len(idx), bool)
+    if len(ray_idx):
+        hit_d = np.linalg.norm(locs - origin[ray_idx], axis=1)
+        blocked[ray_idx[hit_d < tdist[ray_idx] - RAY_EPS_M]] = True
+    np.add.at(views, idx[~blocked], 1)
+    return views
+
+
+def evaluate_photos(
+    scene: Scene,
+    photos: Sequence[Photo],
+    *,
+    mesh: trimesh.Trimesh | None = None,
+    check: CheckScene | None = None,
+) -> Evaluation:
+    """Count, for every wall patch, the photos that see it (strict 3-D model)."""
+    check = check if check is not None else check_scene(scene, mesh=mesh)
+    centres, normals, areas = check.centres, check.normals, check.areas
+    views = count_views(scene, photos, check.mesh, centres, normals)
     k = scene.plan.k
     total = max(float(areas.sum()), 1e-9)
     fractions = tuple(float(areas[views >= j].sum() / total) for j in range(1, k + 1))
@@ -244,7 +297,9 @@ def evaluate_photos(
         views,
         areas,
         fractions,
-        float(areas.sum()) / max(all_area, 1e-9),
+        float(areas.sum()) / max(check.all_area_m2, 1e-9),
+        centres,
+        normals,
     )
 
 
@@ -260,9 +315,9 @@ def survey_photos(survey: Survey, *, walls_only: bool = True) -> list[Photo]:
     return out
 
 
-def evaluate_survey(survey: Survey, scene: Scene) -> Evaluation:
+def evaluate_survey(survey: Survey, scene: Scene, *, check: CheckScene | None = None) -> Evaluation:
     """The independent check of a planned survey's wall photos."""
-    return evaluate_photos(scene, survey_photos(survey))
+    return evaluate_photos(scene, survey_photos(survey), check=check)
 
 
 def baseline_photos(scene: Scene) -> list[Photo]:

@@ -1,8 +1,14 @@
-"""Plan pictures (matplotlib, Agg): one per wall mission and an overview. Kept apart from the algorithms."""
+"""Plan pictures (matplotlib, Agg): one per mission and an overview. Kept apart from the algorithms.
+
+Every figure has the same fixed layout (axes and colour bar at set places) instead of
+``tight_layout``, which measured every tick label's text extent and took half of the drawing time.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -11,15 +17,31 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 from shapely.geometry.base import BaseGeometry
 
 from missions.model import ItemKind, Mission, MissionKind, Survey
 from planning.geometry import as_polygons
 
-__all__ = ["plot_mission", "plot_overview"]
+__all__ = ["RoofPolygon", "plot_mission", "plot_overview"]
 
 DPI = 110
 ARROW_M = 3.0
+FIGSIZE_IN = (7.5, 7.5)
+AXES_RECT = (0.1, 0.07, 0.7, 0.86)  # left, bottom, width, height in figure fractions
+COLORBAR_RECT = (0.84, 0.2, 0.03, 0.6)
+PNG_OPTIONS = {"compress_level": 3}  # zlib level: 6 (the default) took twice as long for 5 % smaller files
+
+
+def _figure() -> tuple[Figure, Axes]:
+    fig = plt.figure(figsize=FIGSIZE_IN)
+    return fig, fig.add_axes(AXES_RECT)
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG_OPTIONS)
+    plt.close(fig)
+    return path
 
 
 def _fill(ax: Axes, geom: BaseGeometry, **kw: object) -> None:
@@ -81,11 +103,46 @@ def _frame_on(ax: Axes, *point_sets: np.ndarray) -> None:
     ax.set_ylim(lo[1], hi[1])
 
 
+@dataclass(frozen=True)
+class RoofPolygon:
+    """A roof surface for the roof figure: a level's top (local metres) and its height above ground."""
+
+    polygon: BaseGeometry
+    height_m: float
+
+
+def _roofs(ax: Axes, outline: BaseGeometry, roofs: Sequence[RoofPolygon]) -> None:
+    """The building outline, and every roof polygon filled by its height and outlined."""
+    _fill(ax, outline, color="#dddddd")
+    heights = [r.height_m for r in roofs] or [0.0]
+    lo, hi = min(heights), max(heights)
+    cmap = plt.get_cmap("Greys")
+    for roof in sorted(roofs, key=lambda r: r.height_m):
+        shade = 0.25 if math.isclose(hi, lo) else 0.2 + 0.45 * (roof.height_m - lo) / (hi - lo)
+        _fill(ax, roof.polygon, color=cmap(shade), alpha=0.9)
+        for poly in as_polygons(roof.polygon):
+            for ring in (poly.exterior, *poly.interiors):
+                x, y = ring.xy
+                ax.plot(x, y, color="0.25", lw=0.7)
+    for i, poly in enumerate(as_polygons(outline)):
+        x, y = poly.exterior.xy
+        ax.plot(x, y, color="black", lw=1.3, label=None if i else "building outline")
+
+
 def plot_mission(
-    path: Path, mission: Mission, wall_plan: object | None, takeoff_xy: tuple[float, float]
+    path: Path,
+    mission: Mission,
+    wall_plan: object | None,
+    takeoff_xy: tuple[float, float],
+    *,
+    outline: BaseGeometry | None = None,
+    roofs: Sequence[RoofPolygon] = (),
 ) -> Path:
-    """Building, obstacles, P_o, P, access route, poses with view arrows, patches by view count."""
-    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    """Building, obstacles, P_o, P, access route, poses with view arrows, patches by view count.
+
+    A roof mission's figure shows ``outline`` (the whole footprint) and every one of ``roofs``.
+    """
+    fig, ax = _figure()
     if wall_plan is not None:
         omap = wall_plan.omap  # type: ignore[attr-defined]
         _fill(ax, omap.dilated_obstacles, color="#f3d9b1", alpha=0.6)
@@ -104,8 +161,10 @@ def plot_mission(
             s=10,
             zorder=4,
         )
-        fig.colorbar(sc, ax=ax, shrink=0.7, label="photos seeing the patch")
+        fig.colorbar(sc, cax=fig.add_axes(COLORBAR_RECT), label="photos seeing the patch")
     else:
+        if outline is not None:
+            _roofs(ax, outline, roofs)
         for poly in mission.building:
             ax.fill(*np.array(poly.exterior + poly.exterior[:1]).T, color="#bbbbbb")
         for poly in mission.obstacles:
@@ -124,8 +183,12 @@ def plot_mission(
     )
     _poses(ax, mission)
     st = mission.stats
-    cov = f"{100 * st.coverage[-1]:.1f}%" if st.coverage else "n/a"
-    ax.set_title(f"{mission.id} at {mission.altitude_m:.1f} m: {st.photo_count} photos, >=K coverage {cov}")
+    head = f"{mission.id} at {mission.altitude_m:.1f} m: {st.photo_count}"
+    if mission.kind is MissionKind.WALL:
+        cov = f"{100 * st.coverage[-1]:.1f}%" if st.coverage else "n/a"
+        ax.set_title(f"{head} photos, >=K coverage {cov}")
+    else:
+        ax.set_title(f"{head} nadir photos over {len(roofs)} roof polygons")
     _frame_on(
         ax,
         np.array(mission.safe_path),
@@ -137,15 +200,12 @@ def plot_mission(
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_overview(path: Path, survey: Survey, footprint: BaseGeometry) -> Path:
     """Every mission's safe path coloured by altitude, the footprint, take-off and geofence."""
-    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    fig, ax = _figure()
     _fill(ax, footprint, color="#bbbbbb")
     fence = np.array(survey.geofence + survey.geofence[:1])
     ax.plot(fence[:, 0], fence[:, 1], color="tab:red", ls=":", lw=1.0, label="geofence")
@@ -161,12 +221,9 @@ def plot_overview(path: Path, survey: Survey, footprint: BaseGeometry) -> Path:
         [survey.takeoff.x_m], [survey.takeoff.y_m], marker="^", color="tab:green", s=70, label="take-off"
     )
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
-    fig.colorbar(sm, ax=ax, shrink=0.7, label="mission altitude (m)")
+    fig.colorbar(sm, cax=fig.add_axes(COLORBAR_RECT), label="mission altitude (m)")
     ax.set_title(f"{survey.name}: {len(survey.missions)} missions, {len(survey.photo_ids)} photos")
     _frame_on(ax, fence)
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

@@ -1,17 +1,34 @@
-"""``OUT/report.md`` and its pictures: what was planned, how well it covers, how safe it is."""
+"""``OUT/report.md`` and its pictures: what was planned, how well it covers, how safe it is.
+
+The pictures are drawn in forked worker processes while this process runs the 3-D check (one
+shared ray-casting scene for the plan and the baseline) and whatever the caller hands in as
+``meanwhile`` (the CLI writes the 3-D view there): on 2 cores that hides most of the drawing.
+Where ``fork`` is not available they are drawn here, one after the other.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
-from missions.model import MissionKind, Survey
+from missions.model import Mission, MissionKind, Survey
 from planning.boundary import footprint_all
-from planning.evaluate import Evaluation, baseline_photos, evaluate_photos, evaluate_survey
+from planning.evaluate import Evaluation, baseline_photos, check_scene, evaluate_photos, evaluate_survey
 from planning.pipeline import PlanDetails, plan_details
-from planning.plotting import plot_mission, plot_overview
 from planning.scene import Scene
 
-__all__ = ["report_markdown", "write_report"]
+__all__ = ["PICTURE_WORKERS", "report_markdown", "write_report"]
+
+PICTURE_WORKERS = 2  # forked drawing processes (the machine has 2 cores; the parent does the 3-D check)
+POLL_S = 0.05
+
+Job = tuple[Path, Callable[[], Path]]
 
 
 def _pct(x: float | None) -> str:
@@ -112,6 +129,79 @@ def report_markdown(
     return "\n".join(lines)
 
 
+def _picture_jobs(survey: Survey, scene: Scene, out: Path, details: PlanDetails) -> list[Job]:
+    """One job per picture: the overview, then one per mission (the roof's with every roof polygon).
+
+    matplotlib is imported by the jobs, so it loads in the drawing workers and never here.
+    """
+    outline = footprint_all(scene)
+    roofs = [(level.footprint, level.height_m) for level in scene.levels]
+    take = (survey.takeoff.x_m, survey.takeoff.y_m)
+
+    def overview(path: Path = out / "overview.png") -> Path:
+        from planning.plotting import plot_overview
+
+        return plot_overview(path, survey, outline)
+
+    jobs: list[Job] = [(out / "overview.png", overview)]
+    for m in survey.missions:
+
+        def draw(path: Path = out / f"plan-{m.id}.png", m: Mission = m) -> Path:
+            from planning.plotting import RoofPolygon, plot_mission
+
+            polygons = [RoofPolygon(poly, height) for poly, height in roofs]
+            return plot_mission(path, m, details.walls.get(m.id), take, outline=outline, roofs=polygons)
+
+        jobs.append((out / f"plan-{m.id}.png", draw))
+    return jobs
+
+
+def _draw_share(jobs: Sequence[Job]) -> None:
+    for _, draw in jobs:
+        draw()
+
+
+@contextmanager
+def _drawing(jobs: Sequence[Job], on_picture: Callable[[int, int], None] | None) -> Iterator[None]:
+    """Draw ``jobs`` in forked workers while the body runs, and wait for them on the way out.
+
+    When the body raises (say the survey failed its safety check), the workers are stopped and
+    the caller throws their staging folder away: no picture of a refused plan is left behind.
+    """
+    workers = min(PICTURE_WORKERS, len(jobs), os.cpu_count() or 1)
+    forking = workers > 1 and "fork" in multiprocessing.get_all_start_methods()
+    shares = [list(jobs[i::workers]) for i in range(workers)] if forking else []
+    procs = []
+    if forking:
+        context = multiprocessing.get_context("fork")
+        procs = [context.Process(target=_draw_share, args=(sh,), name="report.pictures") for sh in shares]
+        for proc in procs:
+            proc.start()
+    try:
+        yield
+    except BaseException:
+        for proc in procs:
+            proc.terminate()
+            proc.join()
+        raise
+    if not forking:
+        for i, (_, draw) in enumerate(jobs):
+            draw()
+            if on_picture is not None:
+                on_picture(i + 1, len(jobs))
+        return
+    while any(proc.is_alive() for proc in procs):
+        if on_picture is not None:
+            on_picture(sum(path.exists() for path, _ in jobs), len(jobs))
+        time.sleep(POLL_S)
+    for proc, share in zip(procs, shares, strict=True):
+        proc.join()
+        if proc.exitcode != 0:  # draw it here so that the error surfaces with its traceback
+            _draw_share(share)
+    if on_picture is not None:
+        on_picture(len(jobs), len(jobs))
+
+
 def write_report(
     survey: Survey,
     scene: Scene,
@@ -119,18 +209,43 @@ def write_report(
     details: PlanDetails | None = None,
     *,
     evaluate: bool = True,
+    baseline: bool = True,
+    pictures: bool = True,
+    meanwhile: Callable[[Evaluation | None], None] | None = None,
+    on_stage: Callable[[str, float], None] | None = None,
+    on_picture: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Write ``report.md``, ``overview.png`` and one ``plan-<mission>.png`` per mission into ``out_dir``."""
+    """Write ``report.md``, ``overview.png`` and one ``plan-<mission>.png`` per mission into ``out_dir``.
+
+    ``evaluate`` runs the independent 3-D check (``baseline``: of the evenly spaced baseline too);
+    ``meanwhile`` is called with the plan's check while the pictures are still being drawn;
+    ``on_stage(name, seconds)`` hears of each finished stage, ``on_picture(done, total)`` of pictures.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if details is None or details.survey is not survey:
         details = plan_details(scene)
-    pictures = [plot_overview(out / "overview.png", survey, footprint_all(scene)).name]
-    take = (survey.takeoff.x_m, survey.takeoff.y_m)
-    for m in survey.missions:
-        pictures.append(plot_mission(out / f"plan-{m.id}.png", m, details.walls.get(m.id), take).name)
-    ours = evaluate_survey(survey, scene) if evaluate else None
-    base = evaluate_photos(scene, baseline_photos(scene)) if evaluate else None
+    staging = Path(tempfile.mkdtemp(prefix=".pictures-", dir=out))
+    try:
+        jobs = _picture_jobs(survey, scene, staging, details) if pictures else []
+        ours = base = None
+        with _drawing(jobs, on_picture):
+            t0 = time.perf_counter()
+            if evaluate:
+                check = check_scene(scene)
+                ours = evaluate_survey(survey, scene, check=check)
+                base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
+                if on_stage is not None:
+                    on_stage("3-D check", time.perf_counter() - t0)
+            if meanwhile is not None:
+                meanwhile(ours)
+            t0 = time.perf_counter()
+        if on_stage is not None and jobs:
+            on_stage("pictures", time.perf_counter() - t0)
+        for picture, _ in jobs:
+            picture.replace(out / picture.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     path = out / "report.md"
-    path.write_text(report_markdown(survey, ours, base, pictures), encoding="utf-8")
+    path.write_text(report_markdown(survey, ours, base, [p.name for p, _ in jobs]), encoding="utf-8")
     return path

@@ -76,6 +76,29 @@ PUBLIC = {
         "SurveyFileError",
     ],
     "planning.scene": ["Level", "Obstacle", "Scene", "load_scene"],
+    "viewer": [
+        "Coverage",
+        "Solid",
+        "ViewInput",
+        "build_scene",
+        "view_folder",
+        "write_glb",
+        "write_page",
+        "write_planned_view",
+        "write_run_view",
+    ],
+    "viewer.glb": [
+        "FLIGHT_COLOURS",
+        "GROUPS",
+        "ROOT",
+        "build_scene",
+        "coverage_colours",
+        "flight_segments",
+        "frustum_matrix",
+        "linear_rgba",
+        "node_name",
+        "write_glb",
+    ],
 }
 
 
@@ -175,3 +198,18 @@ def test_missions_imports_no_other_package() -> None:
         "\nassert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_viewer_imports_missions_only_and_planning_not_the_viewer() -> None:
+    """viewer reads files and imports missions only; planning never imports the viewer."""
+    import subprocess
+    import sys
+
+    checks = {
+        "viewer, viewer.cli, viewer.run, viewer.view": ("planning", "executor", "simulator"),
+        "planning, planning.cli, planning.report, planning.plotting": ("viewer", "executor", "simulator"),
+    }
+    for modules, banned in checks.items():
+        found = f"[m for m in sys.modules if m.split('.')[0] in {banned!r}]"
+        code = f"import sys, {modules}\nbad = {found}\nassert not bad, bad"
+        subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
