@@ -31,7 +31,7 @@ def _write_view(planned: Any) -> None:
     from viewer.view import write_planned_view
 
     scene, check = planned.scene, planned.check
-    coverage = ()
+    coverage: tuple[Coverage, ...] = ()
     if check is not None and check.centres is not None and check.normals is not None:
         coverage = (Coverage(check.centres, check.normals, check.views, planned.survey.plan.k),)
     view = ViewInput(

@@ -4,14 +4,20 @@ Run: ``.venv/bin/python benchmarks/bench_planning.py [--quick]``. Prints, for ev
 and a synthetic 12-storey tower with trees, the per-mission stage times (obstacle map, safe path,
 visibility, optimisation, legs) and the total, then, on every example wall level, the K-coverage
 deficit U of greedy, GA and exact at the paper's N with HiGHS's proven bound, and the default
-min-photos solver's photo count against greedy cover. Targets (issue 3): < 1 s per mission and
-< 10 s for the 12-storey survey with the default solver on 2 cores; greedy within 1 % of exact.
+min-photos solver's photo count against greedy cover. Last, the wall time of the whole
+``archcapture plan`` command (a fresh process: imports, planning, outputs, report with pictures
+and the 3-D check, the 3-D view) next to the planning time, per site. Targets (issue 3): < 1 s per
+mission with the default solver on 2 cores; greedy within 1 % of exact. Issue 12: the tower's
+``archcapture plan`` <= 10 s on 2 cores.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -50,15 +56,72 @@ def tower_scene() -> Scene:
     )
 
 
-def scenes() -> list[Scene]:
-    out = [load_scene(str(p)) for p in sorted((ROOT / "examples" / "sites").glob("*/site.yaml"))]
-    return [*out, tower_scene()]
+def write_tower_site(folder: Path) -> Path:
+    """The tower as a site file (GeoJSON in lon/lat, site.yaml), for timing the CLI on it."""
+    scene = tower_scene()
+    frame = scene.frame
+
+    def feature(geom: shapely.Polygon, height_m: float, label: str) -> dict[str, object]:
+        xy = shapely.get_coordinates(geom.exterior)
+        lat, lon = frame.to_wgs84(xy[:, 0], xy[:, 1])
+        ring = [[float(a), float(b)] for a, b in zip(lon, lat, strict=True)]
+        geometry = {"type": "Polygon", "coordinates": [ring]}
+        return {"type": "Feature", "properties": {"height": height_m, "name": label}, "geometry": geometry}
+
+    def collection(solids: tuple[Level | Obstacle, ...]) -> str:
+        feats = [feature(s.footprint, s.height_m, s.label) for s in solids]  # type: ignore[arg-type]
+        return json.dumps({"type": "FeatureCollection", "features": feats})
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "building.geojson").write_text(collection(scene.levels), encoding="utf-8")
+    (folder / "obstacles.geojson").write_text(collection(scene.obstacles), encoding="utf-8")
+    cam = scene.camera
+    (folder / "site.yaml").write_text(
+        f"name: {scene.name}\n"
+        f"origin: {{lat: {frame.latitude_deg}, lon: {frame.longitude_deg}, alt: {frame.altitude_amsl_m}}}\n"
+        "building: building.geojson\nobstacles: obstacles.geojson\n"
+        f"camera: {{hfov_deg: {cam.hfov_deg}, vfov_deg: {cam.vfov_deg}}}\n",
+        encoding="utf-8",
+    )
+    return folder / "site.yaml"
 
 
-def stage_table(scene: Scene) -> object:
+# The sites timed: the example site files, then the tower written to a temporary folder.
+EXAMPLE_SITES = sorted((ROOT / "examples" / "sites").glob("*/site.yaml"))
+TOWER = "tower-12"
+
+
+def site_files(tmp: Path) -> list[Path]:
+    return [*EXAMPLE_SITES, write_tower_site(tmp / TOWER)]
+
+
+def scenes(tmp: Path) -> list[Scene]:
+    return [load_scene(str(p)) for p in site_files(tmp)]
+
+
+def cli_wall_s(site: Path, out: Path, *extra: str) -> float:
+    """Wall time of ``archcapture plan SITE -o OUT`` in a fresh process."""
+    t0 = time.perf_counter()
+    command = [sys.executable, "-m", "archcapture", "plan", str(site), "-o", str(out), "--no-progress"]
+    subprocess.run([*command, *extra], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def cli_table(sites: list[Path], planning_s: dict[str, float], tmp: Path, repeats: int) -> None:
+    print(f"\n## archcapture plan, wall time (median of {repeats}; a fresh process each)")
+    print(f"{'site':20s} {'planning s':>10s} {'plan CLI s':>10s} {'--report none s':>15s}")
+    for site in sites:
+        name = load_scene(str(site)).name
+        full = sorted(cli_wall_s(site, tmp / f"out-{name}") for _ in range(repeats))[repeats // 2]
+        bare = sorted(cli_wall_s(site, tmp / f"bare-{name}", "--report", "none") for _ in range(repeats))
+        print(f"{name:20s} {planning_s[name]:10.2f} {full:10.2f} {bare[repeats // 2]:15.2f}")
+
+
+def stage_table(scene: Scene, planning_s: dict[str, float]) -> object:
     t0 = time.perf_counter()
     details = plan_details(scene)
     total = time.perf_counter() - t0
+    planning_s[scene.name] = total
     survey = details.survey
     print(
         f"\n## {scene.name}: {len(survey.missions)} missions, {len(survey.photo_ids)} photos, total {total:.2f} s"
@@ -121,10 +184,16 @@ def solver_table(scene: Scene, details: object, quick: bool) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer solver rows, shorter exact time limit")
+    parser.add_argument("--cli-only", action="store_true", help="only the archcapture plan wall times")
+    parser.add_argument("--repeats", type=int, default=3, help="CLI runs per site (the median is shown)")
     args = parser.parse_args()
-    for scene in scenes():
-        details = stage_table(scene)
-        solver_table(scene, details, args.quick)
+    planning_s: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="bench-planning-") as tmp:
+        for scene in scenes(Path(tmp)):
+            details = stage_table(scene, planning_s)
+            if not args.cli_only:
+                solver_table(scene, details, args.quick)
+        cli_table(site_files(Path(tmp)), planning_s, Path(tmp), args.repeats)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,8 @@ ARROW_M = 3.0
 FIGSIZE_IN = (7.5, 7.5)
 AXES_RECT = (0.1, 0.07, 0.7, 0.86)  # left, bottom, width, height in figure fractions
 COLORBAR_RECT = (0.84, 0.2, 0.03, 0.6)
-PNG_OPTIONS = {"compress_level": 3}  # zlib level: 6 (the default) took twice as long for 5 % smaller files
+PNG_OPTIONS = {"compress_level": 2}  # zlib level 6 (the default): 13 % longer to save, files 12 % smaller
+TITLE_Y = 1.01  # a fixed title position: an automatic one measures every tick label first
 
 
 def _figure() -> tuple[Figure, Axes]:
@@ -186,9 +187,9 @@ def plot_mission(
     head = f"{mission.id} at {mission.altitude_m:.1f} m: {st.photo_count}"
     if mission.kind is MissionKind.WALL:
         cov = f"{100 * st.coverage[-1]:.1f}%" if st.coverage else "n/a"
-        ax.set_title(f"{head} photos, >=K coverage {cov}")
+        ax.set_title(f"{head} photos, >=K coverage {cov}", y=TITLE_Y)
     else:
-        ax.set_title(f"{head} nadir photos over {len(roofs)} roof polygons")
+        ax.set_title(f"{head} nadir photos; roof polygons: {len(roofs)}", y=TITLE_Y)
     _frame_on(
         ax,
         np.array(mission.safe_path),
@@ -222,7 +223,7 @@ def plot_overview(path: Path, survey: Survey, footprint: BaseGeometry) -> Path:
     )
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
     fig.colorbar(sm, cax=fig.add_axes(COLORBAR_RECT), label="mission altitude (m)")
-    ax.set_title(f"{survey.name}: {len(survey.missions)} missions, {len(survey.photo_ids)} photos")
+    ax.set_title(f"{survey.name}: {len(survey.missions)} missions, {len(survey.photo_ids)} photos", y=TITLE_Y)
     _frame_on(ax, fence)
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=7)

@@ -95,6 +95,7 @@ PUBLIC = {
         "coverage_colours",
         "flight_segments",
         "frustum_matrix",
+        "line_path",
         "linear_rgba",
         "node_name",
         "write_glb",

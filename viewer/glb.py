@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from trimesh.path.entities import Line
 from trimesh.visual.material import PBRMaterial
 
 from missions.model import Flight, FlightItem, FlightItemKind, ItemKind, Survey
@@ -41,6 +42,7 @@ __all__ = [
     "coverage_colours",
     "flight_segments",
     "frustum_matrix",
+    "line_path",
     "linear_rgba",
     "node_name",
     "write_glb",
@@ -81,7 +83,7 @@ def node_name(*parts: str) -> str:
 
 
 def _material(rgba: Sequence[float], *, blend: bool) -> PBRMaterial:
-    return PBRMaterial(
+    return PBRMaterial(  # type: ignore[no-untyped-call]
         baseColorFactor=[float(c) for c in rgba],
         metallicFactor=0.0,
         roughnessFactor=0.9,
@@ -91,7 +93,7 @@ def _material(rgba: Sequence[float], *, blend: bool) -> PBRMaterial:
 
 
 def _painted(mesh: trimesh.Trimesh, rgba: Sequence[float], *, blend: bool = True) -> trimesh.Trimesh:
-    mesh.visual = trimesh.visual.TextureVisuals(material=_material(rgba, blend=blend))
+    mesh.visual = trimesh.visual.TextureVisuals(material=_material(rgba, blend=blend))  # type: ignore[no-untyped-call]
     return mesh
 
 
@@ -104,14 +106,18 @@ def _extrude(solid: Solid) -> trimesh.Trimesh | None:
         mesh = trimesh.creation.extrude_polygon(poly, max(solid.height_m - solid.min_height_m, 0.05))
         mesh.apply_translation([0.0, 0.0, solid.min_height_m])
         parts.append(mesh)
-    return trimesh.util.concatenate(parts) if parts else None
+    return trimesh.util.concatenate(parts) if parts else None  # type: ignore[return-value]
 
 
-def _lines(segments: FloatArray, rgb: Sequence[int]) -> trimesh.path.Path3D:
-    """Line segments (N, 2, 3) as one glTF LINES primitive in one colour."""
-    path = trimesh.load_path(np.asarray(segments, float))
-    path.colors = np.tile([*rgb, 255], (len(path.entities), 1)).astype(np.uint8)
-    return path
+def line_path(segments: FloatArray, rgb: Sequence[int]) -> trimesh.path.Path3D:
+    """Line segments (N, 2, 3) as one glTF LINES primitive in one colour.
+
+    Built directly, not with ``trimesh.load_path``, whose graph traversal took most of the view's time.
+    """
+    verts = np.asarray(segments, float).reshape(-1, 3)
+    entities = [Line(points=[2 * i, 2 * i + 1]) for i in range(len(verts) // 2)]  # type: ignore[no-untyped-call]
+    colours = np.tile([*rgb, 255], (len(entities), 1)).astype(np.uint8)
+    return trimesh.path.Path3D(entities=entities, vertices=verts, colors=colours, process=False)
 
 
 def _polyline(points: FloatArray, *, closed: bool = False) -> FloatArray:
@@ -276,7 +282,7 @@ def _paths(b: _Builder, survey: Survey, flights: Sequence[Flight]) -> None:
             b.add(
                 "levels",
                 node_name("level", m.id),
-                _lines(_polyline(ring, closed=closed), LEVEL_RGB),
+                line_path(_polyline(ring, closed=closed), LEVEL_RGB),
                 mission=m.id,
                 altitude_m=m.altitude_m,
             )
@@ -285,9 +291,11 @@ def _paths(b: _Builder, survey: Survey, flights: Sequence[Flight]) -> None:
         rgb = FLIGHT_COLOURS[(f.index - 1) % len(FLIGHT_COLOURS)]
         legs, dashes = flight_segments(f, take)
         if legs:
-            b.add("flights", f"flight-{f.index:02d}", _lines(np.array(legs), rgb), flight=f.index)
+            b.add("flights", f"flight-{f.index:02d}", line_path(np.array(legs), rgb), flight=f.index)
         if dashes:
-            b.add("flights", f"flight-{f.index:02d}-transit", _lines(np.array(dashes), rgb), flight=f.index)
+            b.add(
+                "flights", f"flight-{f.index:02d}-transit", line_path(np.array(dashes), rgb), flight=f.index
+            )
 
 
 def _frusta(b: _Builder, survey: Survey, flights: Sequence[Flight]) -> None:
@@ -343,7 +351,7 @@ def _site_marks(b: _Builder, survey: Survey) -> None:
     b.add(
         "geofence",
         "geofence-polygon",
-        _lines(np.vstack([_polyline(ground, closed=True), posts]), GEOFENCE_RGB),
+        line_path(np.vstack([_polyline(ground, closed=True), posts]), GEOFENCE_RGB),
         max_altitude_m=survey.max_altitude_m,
     )
 
@@ -375,6 +383,6 @@ def write_glb(scene: trimesh.Scene, path: str | Path) -> Path:
     """Write the scene as a glTF binary (atomically: a half-written file never replaces a good one)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(scene.export(file_type="glb"))
+    tmp.write_bytes(scene.export(file_type="glb"))  # type: ignore[no-untyped-call]
     tmp.replace(path)
     return path

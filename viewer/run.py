@@ -20,7 +20,7 @@ import trimesh
 from missions.errors import InputError
 from missions.geodesy import LocalFrame
 from missions.model import Survey
-from viewer.glb import ROOT, frustum_matrix, linear_rgba, node_name
+from viewer.glb import ROOT, frustum_matrix, line_path, linear_rgba, node_name
 from viewer.inputs import FloatArray
 
 __all__ = ["ERROR_SCALE_M", "TakenPhoto", "add_run", "error_colour", "read_geotags", "read_track"]
@@ -144,9 +144,7 @@ def add_run(scene: trimesh.Scene, survey: Survey, taken: list[TakenPhoto], track
     else:
         meta["track_source"] = "track.jsonl"
     for i, pts in enumerate(track, 1):
-        segments = np.stack([pts[:-1], pts[1:]], axis=1)
-        path = trimesh.load_path(segments)
-        path.colors = np.tile([*TRACK_RGB, 255], (len(path.entities), 1)).astype(np.uint8)
+        path = line_path(np.stack([pts[:-1], pts[1:]], axis=1), TRACK_RGB)
         name = f"flown-{i:02d}"
         scene.add_geometry(path, node_name=name, geom_name=name, parent_node_name="flown")
         nodes[name] = {"group": "flown", "flight": i}

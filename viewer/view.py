@@ -11,8 +11,10 @@ import trimesh
 
 from missions.errors import InputError
 from missions.io import load_survey
+from missions.model import Survey
+from missions.site import read_site
 from viewer.glb import build_scene, write_glb
-from viewer.inputs import ViewInput
+from viewer.inputs import Solid, ViewInput
 from viewer.page import write_page
 from viewer.run import add_run, read_geotags, read_track
 
@@ -58,17 +60,42 @@ def write_run_view(run_dir: str | Path, plan_dir: str | Path | None = None) -> P
     planned = find_plan_scene(run, None if plan_dir is None else Path(plan_dir))
     if planned is not None:
         try:
-            scene = trimesh.load(planned, force="scene")
+            scene: trimesh.Scene = trimesh.load(planned, force="scene")  # type: ignore[assignment]
         except Exception as exc:  # trimesh raises many kinds on a damaged file
             raise InputError(f"cannot read the planned scene: {exc}", source=str(planned)) from exc
-    else:  # the survey alone: paths and frusta, no building
-        scene = build_scene(ViewInput(survey))
+    else:  # no planned view beside the run: the building from the survey's site file, if it is there
+        scene = build_scene(site_view(survey, run))
     taken = read_geotags(run / "geotags.csv", survey) if (run / "geotags.csv").is_file() else []
     track_file = next((p for p in (run / TRACK_NAME, run.parent / TRACK_NAME) if p.is_file()), None)
     track = read_track(track_file, survey) if track_file is not None else []
     add_run(scene, survey, taken, track)
     glb = write_glb(scene, run / GLB_NAME)
     return write_page(glb, run / PAGE_NAME, f"archcapture: {survey.name}, flown")
+
+
+def site_view(survey: Survey, folder: Path) -> ViewInput:
+    """The survey with the building and obstacles of its site file (no coverage: that needs the planner).
+
+    The survey names the site file as given to ``plan``: tried as it is and beside ``folder``;
+    when it is gone the view shows the survey alone (paths, frusta, take-off, geofence).
+    """
+    given = Path(survey.site_file) if survey.site_file else None
+    for path in [given, folder / given] if given is not None and not given.is_absolute() else [given]:
+        if path is not None and path.is_file():
+            try:
+                geo = read_site(path)
+            except InputError:
+                break
+            return ViewInput(
+                survey,
+                building=tuple(Solid(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.building),
+                obstacles=tuple(
+                    Solid(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.obstacles
+                ),
+                building_mesh=geo.building_mesh,
+                site_mesh=geo.site_mesh,
+            )
+    return ViewInput(survey)
 
 
 def view_folder(folder: str | Path, plan_dir: str | Path | None = None) -> Path:
