@@ -31,9 +31,12 @@ def _write_view(planned: Any) -> None:
     from viewer.view import write_planned_view
 
     scene, check = planned.scene, planned.check
-    coverage: tuple[Coverage, ...] = ()
-    if check is not None and check.centres is not None and check.normals is not None:
-        coverage = (Coverage(check.centres, check.normals, check.views, planned.survey.plan.k),)
+    k = planned.survey.plan.k
+    coverage = tuple(
+        Coverage(c.centres, c.normals, c.views, k)
+        for c in (check, planned.roof_check)
+        if c is not None and c.centres is not None and c.normals is not None and len(c.views)
+    )
     view = ViewInput(
         planned.survey,
         building=tuple(Solid(s.footprint, s.min_height_m, s.height_m, s.label) for s in scene.levels),

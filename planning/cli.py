@@ -34,12 +34,13 @@ REPORT_MODES = ("full", "fast", "none")  # full: pictures + 3-D check + baseline
 
 @dataclass(frozen=True)
 class Planned:
-    """What a finished plan hands to the ``on_planned`` hook: the survey, its scene, the 3-D check."""
+    """What a finished plan hands to the ``on_planned`` hook: the survey, its scene, the 3-D checks."""
 
     out: Path
     survey: Survey
     scene: Scene
-    check: Evaluation | None
+    check: Evaluation | None  # the walls
+    roof_check: Evaluation | None = None
 
 
 class Progress:
@@ -108,7 +109,7 @@ def run_plan(args: argparse.Namespace, on_planned: Callable[[Planned], None] | N
     out.mkdir(parents=True, exist_ok=True)
     flights = "?"
 
-    def outputs(check: Evaluation | None) -> None:
+    def outputs(check: Evaluation | None, roof: Evaluation | None = None) -> None:
         nonlocal flights
         t = time.perf_counter()
         files = write_outputs(survey, out)  # refuses (nothing written) unless every flight is safe
@@ -116,7 +117,7 @@ def run_plan(args: argparse.Namespace, on_planned: Callable[[Planned], None] | N
         progress.done("survey and flight plans", time.perf_counter() - t, f"{flights} flights")
         if on_planned is not None:
             t = time.perf_counter()
-            on_planned(Planned(out, survey, scene, check))
+            on_planned(Planned(out, survey, scene, check, roof))
             progress.done("3-D view", time.perf_counter() - t)
 
     report: Path | None = None

@@ -51,8 +51,10 @@ __all__ = [
     "check_scene",
     "count_views",
     "evaluate_photos",
+    "evaluate_roof",
     "evaluate_survey",
     "observable",
+    "roof_patches_3d",
     "survey_photos",
     "wall_patches_3d",
 ]
@@ -225,10 +227,11 @@ def check_scene(scene: Scene, *, mesh: trimesh.Trimesh | None = None) -> CheckSc
     )
 
 
-def _in_frustum(scene: Scene, ph: Photo, centres: FloatArray, normals: FloatArray) -> npt.NDArray[np.intp]:
+def _in_frustum(
+    scene: Scene, ph: Photo, centres: FloatArray, normals: FloatArray, max_range: float
+) -> npt.NDArray[np.intp]:
     """Indices of the patches inside the photo's frustum, in range and not too oblique."""
     cam = scene.camera
-    max_range = RANGE_FACTOR * scene.plan.distance_m
     tan_h, tan_v = math.tan(math.radians(cam.hfov_deg) / 2), math.tan(math.radians(cam.vfov_deg) / 2)
     cos_inc = math.cos(math.radians(MAX_INCIDENCE_DEG))
     psi, th = math.radians(ph.heading_deg), math.radians(ph.pitch_deg)
@@ -246,7 +249,13 @@ def _in_frustum(scene: Scene, ph: Photo, centres: FloatArray, normals: FloatArra
 
 
 def count_views(
-    scene: Scene, photos: Sequence[Photo], mesh: trimesh.Trimesh, centres: FloatArray, normals: FloatArray
+    scene: Scene,
+    photos: Sequence[Photo],
+    mesh: trimesh.Trimesh,
+    centres: FloatArray,
+    normals: FloatArray,
+    *,
+    max_range_m: float | None = None,
 ) -> npt.NDArray[np.int64]:
     """For every patch, the photos that see it: inside the frustum, and the ray to it hits nothing first.
 
@@ -255,8 +264,9 @@ def count_views(
     """
     views = np.zeros(len(centres), np.int64)
     origins, targets, patch = [], [], []
+    max_range = RANGE_FACTOR * scene.plan.distance_m if max_range_m is None else max_range_m
     for ph in photos:
-        idx = _in_frustum(scene, ph, centres, normals)
+        idx = _in_frustum(scene, ph, centres, normals, max_range)
         if len(idx):
             origins.append(np.tile([ph.x, ph.y, ph.z], (len(idx), 1)))
             targets.append(centres[idx] + RAY_EPS_M * normals[idx])
@@ -301,6 +311,63 @@ def evaluate_photos(
         centres,
         normals,
     )
+
+
+def roof_patches_3d(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Centres (N, 3), upward normals and areas of the roof patches: each level's top where nothing
+    stands on it (a grid of ``PATCH_SIZE_M``), or the building mesh's upward faces."""
+    if not scene.levels:
+        if scene.building_mesh is None:
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+        mesh = scene.building_mesh
+        up = mesh.face_normals[:, 2] > 0.7
+        if not up.any():
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+        sub = mesh.submesh([np.flatnonzero(up)], append=True)
+        count = max(int(sub.area / PATCH_SIZE_M**2), 1)
+        pts, face = trimesh.sample.sample_surface(sub, count, seed=scene.plan.seed)
+        return np.asarray(pts), np.asarray(sub.face_normals[face]), np.full(count, sub.area / count)
+    centres = []
+    for level in scene.levels:
+        above = [
+            other.footprint
+            for other in scene.levels
+            if other is not level and other.min_height_m <= level.height_m + 1e-6 < other.height_m
+        ]
+        top = shapely.difference(level.footprint, shapely.union_all(above)) if above else level.footprint
+        if top.is_empty:
+            continue
+        x0, y0, x1, y1 = top.bounds
+        xs = np.arange(x0 + PATCH_SIZE_M / 2, x1, PATCH_SIZE_M)
+        ys = np.arange(y0 + PATCH_SIZE_M / 2, y1, PATCH_SIZE_M)
+        gx, gy = (g.ravel() for g in np.meshgrid(xs, ys))
+        inside = shapely.contains_xy(top, gx, gy)
+        centres.append(np.column_stack([gx[inside], gy[inside], np.full(int(inside.sum()), level.height_m)]))
+    c = np.vstack(centres) if centres else np.zeros((0, 3))
+    return c, np.tile([0.0, 0.0, 1.0], (len(c), 1)), np.full(len(c), PATCH_SIZE_M**2)
+
+
+def evaluate_roof(survey: Survey, scene: Scene, *, check: CheckScene | None = None) -> Evaluation:
+    """The roof mission's nadir photos against the roof patches (same frustum and ray test as the walls;
+    range: the roof flight's height above the lowest roof, times ``RANGE_FACTOR``)."""
+    mesh = check.mesh if check is not None else scene_mesh(scene)
+    centres, normals, areas = roof_patches_3d(scene)
+    photos = [
+        Photo(it.x_m, it.y_m, it.z_m, it.heading_deg, it.gimbal_pitch_deg)
+        for m in survey.missions
+        if m.kind is MissionKind.ROOF
+        for it in m.items
+        if it.kind is ItemKind.PHOTO
+    ]
+    lowest = float(centres[:, 2].min()) if len(centres) else 0.0
+    top = max((p.z for p in photos), default=lowest)
+    reach = RANGE_FACTOR * max(top - lowest, 1.0)
+    views = count_views(scene, photos, mesh, centres, normals, max_range_m=reach)
+    k = scene.plan.k
+    total = max(float(areas.sum()), 1e-9)
+    fractions = tuple(float(areas[views >= j].sum() / total) for j in range(1, k + 1))
+    area = float(areas.sum())
+    return Evaluation(len(photos), len(centres), area, views, areas, fractions, 1.0, centres, normals)
 
 
 def survey_photos(survey: Survey, *, walls_only: bool = True) -> list[Photo]:

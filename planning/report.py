@@ -19,7 +19,14 @@ from pathlib import Path
 
 from missions.model import Mission, MissionKind, Survey
 from planning.boundary import footprint_all
-from planning.evaluate import Evaluation, baseline_photos, check_scene, evaluate_photos, evaluate_survey
+from planning.evaluate import (
+    Evaluation,
+    baseline_photos,
+    check_scene,
+    evaluate_photos,
+    evaluate_roof,
+    evaluate_survey,
+)
 from planning.pipeline import PlanDetails, plan_details
 from planning.scene import Scene
 
@@ -211,14 +218,15 @@ def write_report(
     evaluate: bool = True,
     baseline: bool = True,
     pictures: bool = True,
-    meanwhile: Callable[[Evaluation | None], None] | None = None,
+    meanwhile: Callable[[Evaluation | None, Evaluation | None], None] | None = None,
     on_stage: Callable[[str, float], None] | None = None,
     on_picture: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Write ``report.md``, ``overview.png`` and one ``plan-<mission>.png`` per mission into ``out_dir``.
 
     ``evaluate`` runs the independent 3-D check (``baseline``: of the evenly spaced baseline too);
-    ``meanwhile`` is called with the plan's check while the pictures are still being drawn;
+    ``meanwhile`` is called with the plan's wall and roof checks while the pictures are still being
+    drawn (the roof check is not in the report: it colours the 3-D view's roof);
     ``on_stage(name, seconds)`` hears of each finished stage, ``on_picture(done, total)`` of pictures.
     """
     out = Path(out_dir)
@@ -228,17 +236,18 @@ def write_report(
     staging = Path(tempfile.mkdtemp(prefix=".pictures-", dir=out))
     try:
         jobs = _picture_jobs(survey, scene, staging, details) if pictures else []
-        ours = base = None
+        ours = base = roof = None
         with _drawing(jobs, on_picture):
             t0 = time.perf_counter()
             if evaluate:
                 check = check_scene(scene)
                 ours = evaluate_survey(survey, scene, check=check)
+                roof = evaluate_roof(survey, scene, check=check) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
                 if on_stage is not None:
                     on_stage("3-D check", time.perf_counter() - t0)
             if meanwhile is not None:
-                meanwhile(ours)
+                meanwhile(ours, roof)
             t0 = time.perf_counter()
         if on_stage is not None and jobs:
             on_stage("pictures", time.perf_counter() - t0)

@@ -98,6 +98,7 @@ PUBLIC = {
         "line_path",
         "linear_rgba",
         "node_name",
+        "vertex_painted",
         "write_glb",
     ],
 }

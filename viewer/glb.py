@@ -45,6 +45,7 @@ __all__ = [
     "line_path",
     "linear_rgba",
     "node_name",
+    "vertex_painted",
     "write_glb",
 ]
 
@@ -74,6 +75,7 @@ TREE_RGBA = (0.25, 0.55, 0.25, 0.45)
 SITE_MESH_RGBA = (0.6, 0.6, 0.55, 0.35)
 TAKEOFF_RGBA = (0.1, 0.75, 0.2, 1.0)
 GEOFENCE_RGB = (220, 30, 30)
+FENCE_POSTS = 8  # the geofence is drawn as a cage: ground and ceiling rings and a few posts
 LEVEL_RGB = (90, 90, 90)
 
 
@@ -206,6 +208,17 @@ def linear_rgba(srgb: np.ndarray) -> np.ndarray:
     return np.round(lin * 255.0).astype(np.uint8)
 
 
+def vertex_painted(mesh: trimesh.Trimesh, srgb: np.ndarray) -> trimesh.Trimesh:
+    """Per-vertex colours (sRGB bytes) on a matte material.
+
+    glTF's default material is fully metallic, which every viewer draws nearly black without an
+    environment map; so the colours go in as COLOR_0 (linear) of a white, non-metallic material.
+    """
+    mesh.visual = trimesh.visual.TextureVisuals(material=_material((1.0, 1.0, 1.0, 1.0), blend=False))  # type: ignore[no-untyped-call]
+    mesh.visual.vertex_attributes["color"] = linear_rgba(srgb)
+    return mesh
+
+
 def _coverage_mesh(cov: Coverage) -> trimesh.Trimesh:
     n = np.asarray(cov.normals, float)
     c = np.asarray(cov.centres, float) + PATCH_LIFT_M * n
@@ -222,9 +235,7 @@ def _coverage_mesh(cov: Coverage) -> trimesh.Trimesh:
     base = 4 * np.arange(len(c))[:, None]
     faces = np.vstack([base + np.array([0, 1, 2]), base + np.array([0, 2, 3])])
     mesh = trimesh.Trimesh(verts, faces, process=False)
-    mesh.visual = trimesh.visual.ColorVisuals(
-        mesh, vertex_colors=np.repeat(linear_rgba(coverage_colours(cov.views, cov.k)), 4, axis=0)
-    )
+    return vertex_painted(mesh, np.repeat(coverage_colours(cov.views, cov.k), 4, axis=0))
     return mesh
 
 
@@ -347,7 +358,11 @@ def _site_marks(b: _Builder, survey: Survey) -> None:
     fence = np.asarray(survey.geofence, float)
     top = max([m.altitude_m for m in survey.missions] + [5.0]) + 5.0
     ground = np.column_stack([fence, np.zeros(len(fence))])
-    posts = np.stack([ground, ground + np.array([0.0, 0.0, top])], axis=1)
+    ceiling = ground + np.array([0.0, 0.0, top])
+    corners = np.unique(np.linspace(0, len(ground) - 1, min(len(ground), FENCE_POSTS)).round().astype(int))
+    posts = np.vstack(
+        [np.stack([ground[corners], ceiling[corners]], axis=1), _polyline(ceiling, closed=True)]
+    )
     b.add(
         "geofence",
         "geofence-polygon",

@@ -20,7 +20,7 @@ import trimesh
 from missions.errors import InputError
 from missions.geodesy import LocalFrame
 from missions.model import Survey
-from viewer.glb import ROOT, frustum_matrix, line_path, linear_rgba, node_name
+from viewer.glb import ROOT, frustum_matrix, line_path, node_name, vertex_painted
 from viewer.inputs import FloatArray
 
 __all__ = ["ERROR_SCALE_M", "TakenPhoto", "add_run", "error_colour", "read_geotags", "read_track"]
@@ -154,11 +154,7 @@ def add_run(scene: trimesh.Scene, survey: Survey, taken: list[TakenPhoto], track
         if geom not in scene.geometry:
             marker = trimesh.creation.icosphere(subdivisions=1, radius=MARKER_RADIUS_M)
             rgb = error_colour(bucket / (ERROR_BUCKETS - 1) * ERROR_SCALE_M)
-            marker.visual = trimesh.visual.ColorVisuals(
-                marker,
-                vertex_colors=np.tile(linear_rgba(np.array([[*rgb, 255]]))[0], (len(marker.vertices), 1)),
-            )
-            scene.geometry[geom] = marker
+            scene.geometry[geom] = vertex_painted(marker, np.tile([*rgb, 255], (len(marker.vertices), 1)))
         name = node_name("taken", p.photo_id)
         scene.graph.update(
             frame_from="taken",

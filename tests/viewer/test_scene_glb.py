@@ -8,11 +8,18 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 from conftest import BOX, run_cli
 
 from missions.io import load_survey
 from missions.split import split_survey
+
+
+def _colours(mesh: trimesh.Trimesh) -> np.ndarray:
+    """The COLOR_0 bytes of a mesh as trimesh reads them back (under a material: a vertex attribute)."""
+    visual = mesh.visual
+    return np.asarray(visual.vertex_attributes["color"] if visual.kind != "vertex" else visual.vertex_colors)
 
 
 def _children(scene: trimesh.Scene, group: str) -> list[str]:
@@ -51,7 +58,7 @@ def test_scene_loads_back_with_one_node_per_photo_flight_and_solid(planned: Path
     assert len(_children(scene, "building")) == len(buildings)
     assert len(_children(scene, "obstacles")) == len(obstacles)
     assert _children(scene, "levels") == sorted(f"level-{m.id}" for m in survey.missions)
-    assert _children(scene, "coverage") == ["coverage-walls"]
+    assert _children(scene, "coverage") == ["coverage-roof", "coverage-walls"]
     assert _children(scene, "takeoff") == ["takeoff-point"]
     meta = scene.metadata["archcapture"]
     assert meta["photos"] == len(survey.photo_ids) and meta["flights"] == len(flights)
@@ -90,24 +97,26 @@ def test_transit_legs_are_dashed_and_survey_legs_join_the_photos(planned: Path) 
         assert (gaps > 0.1).sum() >= len(dashes) // 2  # dashes, not a continuous line
 
 
-def test_coverage_patches_sit_on_the_walls_and_are_coloured_by_count(planned: Path) -> None:
-    """Patch by patch against the planner's own independent 3-D check, recomputed here."""
+@pytest.mark.parametrize("surface", ["walls", "roof"])
+def test_coverage_patches_sit_on_their_surface_and_are_coloured_by_count(planned: Path, surface: str) -> None:
+    """Patch by patch against the planner's independent 3-D check (walls, or roof), recomputed here."""
     from scipy.spatial import cKDTree
 
-    from planning.evaluate import evaluate_survey
+    from planning.evaluate import evaluate_roof, evaluate_survey
     from planning.scene import load_scene
 
     survey = load_survey(planned / "survey.json")
-    check = evaluate_survey(survey, load_scene(BOX))
+    check = (evaluate_survey if surface == "walls" else evaluate_roof)(survey, load_scene(BOX))
+    assert check.patch_count > 0
     scene = trimesh.load(planned / "scene.glb", force="scene")
-    world, geom = scene.graph["coverage-walls"]
+    world, geom = scene.graph[f"coverage-{surface}"]
     mesh = scene.geometry[geom]
     centres = trimesh.transform_points(mesh.vertices, GLTF_TO_ENU @ world).reshape(-1, 4, 3).mean(axis=1)
     assert len(centres) == check.patch_count
     dist, index = cKDTree(check.centres).query(centres)
     assert float(dist.max()) < 0.2, "a coverage patch floats away from its wall patch"
     assert len(set(index.tolist())) == len(index)
-    colours = [tuple(c) for c in mesh.visual.vertex_colors.reshape(-1, 4, 4)[:, 0, :3]]
+    colours = [tuple(c) for c in _colours(mesh).reshape(-1, 4, 4)[:, 0, :3]]
     views = check.views[index]
     k = survey.plan.k
     full = {c for c, v in zip(colours, views, strict=True) if v >= k}
@@ -167,8 +176,8 @@ def test_view_of_a_run_adds_the_track_and_photos_coloured_by_error(planned: Path
     assert len(_children(scene, "frusta")) == len(survey.photo_ids)  # the plan is still there
     assert len(_children(scene, "flown")) == len(flights)
     first, last = scene.graph[f"taken-{tags[0].photo_id}"][1], scene.graph[f"taken-{tags[-1].photo_id}"][1]
-    c0 = scene.geometry[first].visual.vertex_colors[0]
-    c1 = scene.geometry[last].visual.vertex_colors[0]
+    c0 = _colours(scene.geometry[first])[0]
+    c1 = _colours(scene.geometry[last])[0]
     assert c0[1] > c0[0] and c1[0] > c1[1], "0 m should be green, 3 m red"
     with (run / "geotags.csv").open() as handle:
         assert len(list(csv.DictReader(handle))) == len(tags)
