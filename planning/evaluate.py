@@ -19,6 +19,7 @@ photos evenly spaced along the plain offset loop, each facing the nearest wall.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -347,10 +348,14 @@ def roof_patches_3d(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     return c, np.tile([0.0, 0.0, 1.0], (len(c), 1)), np.full(len(c), PATCH_SIZE_M**2)
 
 
-def evaluate_roof(survey: Survey, scene: Scene, *, check: CheckScene | None = None) -> Evaluation:
+def evaluate_roof(survey: Survey, scene: Scene) -> Evaluation:
     """The roof mission's nadir photos against the roof patches (same frustum and ray test as the walls;
-    range: the roof flight's height above the lowest roof, times ``RANGE_FACTOR``)."""
-    mesh = check.mesh if check is not None else scene_mesh(scene)
+    range: the roof flight's height above the lowest roof, times ``RANGE_FACTOR``).
+
+    The rays go through the levels and obstacles but not the reconnaissance mesh: that holds the
+    building's own roof too (LoD2 ridges above LoD1 blocks), which would hide the roof from itself.
+    """
+    mesh = scene_mesh(dataclasses.replace(scene, site_mesh=None))
     centres, normals, areas = roof_patches_3d(scene)
     photos = [
         Photo(it.x_m, it.y_m, it.z_m, it.heading_deg, it.gimbal_pitch_deg)

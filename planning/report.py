@@ -242,7 +242,7 @@ def write_report(
             if evaluate:
                 check = check_scene(scene)
                 ours = evaluate_survey(survey, scene, check=check)
-                roof = evaluate_roof(survey, scene, check=check) if meanwhile is not None else None
+                roof = evaluate_roof(survey, scene) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
                 if on_stage is not None:
                     on_stage("3-D check", time.perf_counter() - t0)
