@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from conftest import BOX, run_cli
+from viewer_fixtures import BOX, run_cli
 
 from missions.io import load_survey
 from missions.split import split_survey

@@ -1,0 +1,31 @@
+"""Viewer test helpers and the one real `archcapture plan` of the synthetic box they share."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+BOX = REPO / "examples" / "sites" / "synthetic-box" / "site.yaml"
+
+
+def run_cli(*args: str, timeout: float = 180) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "archcapture", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+    )
+
+
+@pytest.fixture(scope="session")
+def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The output folder of ``archcapture plan`` on the synthetic box (with its 3-D view)."""
+    out = tmp_path_factory.mktemp("plan") / "plan"
+    result = run_cli("plan", str(BOX), "-o", str(out), "--no-progress")
+    assert result.returncode == 0, result.stderr
+    return out
