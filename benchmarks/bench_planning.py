@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -108,7 +109,8 @@ def cli_wall_s(site: Path, out: Path, *extra: str) -> float:
 
 
 def cli_table(sites: list[Path], planning_s: dict[str, float], tmp: Path, repeats: int) -> None:
-    print(f"\n## archcapture plan, wall time (median of {repeats}; a fresh process each)")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\n## archcapture plan, wall time (median of {repeats}; a fresh process each; load average {load})")
     print(f"{'site':20s} {'planning s':>10s} {'plan CLI s':>10s} {'--report none s':>15s}")
     for site in sites:
         name = load_scene(str(site)).name

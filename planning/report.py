@@ -1,6 +1,6 @@
 """``OUT/report.md`` and its pictures: what was planned, how well it covers, how safe it is.
 
-The pictures are drawn in forked worker processes while this process runs the 3-D check (one
+The pictures are drawn in a forked worker process while this process runs the 3-D check (one
 shared ray-casting scene for the plan and the baseline) and whatever the caller hands in as
 ``meanwhile`` (the CLI writes the 3-D view there): on 2 cores that hides most of the drawing.
 Where ``fork`` is not available they are drawn here, one after the other.
@@ -9,7 +9,6 @@ Where ``fork`` is not available they are drawn here, one after the other.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import shutil
 import tempfile
 import time
@@ -32,7 +31,10 @@ from planning.scene import Scene
 
 __all__ = ["PICTURE_WORKERS", "report_markdown", "write_report"]
 
-PICTURE_WORKERS = 2  # forked drawing processes (the machine has 2 cores; the parent does the 3-D check)
+# One forked drawing process: with the parent busy meanwhile (outputs, 3-D check, 3-D view) the two fill
+# both cores; a second worker cost 0.5 s more CPU (its own matplotlib import, its own font cache) for no
+# speed on 2 cores, and the machine is shared.
+PICTURE_WORKERS = 1
 POLL_S = 0.05
 
 Job = tuple[Path, Callable[[], Path]]
@@ -175,8 +177,8 @@ def _drawing(jobs: Sequence[Job], on_picture: Callable[[int, int], None] | None)
     When the body raises (say the survey failed its safety check), the workers are stopped and
     the caller throws their staging folder away: no picture of a refused plan is left behind.
     """
-    workers = min(PICTURE_WORKERS, len(jobs), os.cpu_count() or 1)
-    forking = workers > 1 and "fork" in multiprocessing.get_all_start_methods()
+    workers = min(PICTURE_WORKERS, len(jobs))
+    forking = workers >= 1 and "fork" in multiprocessing.get_all_start_methods()
     shares = [list(jobs[i::workers]) for i in range(workers)] if forking else []
     procs = []
     if forking:
