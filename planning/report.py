@@ -12,6 +12,7 @@ import multiprocessing
 import shutil
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -184,8 +185,12 @@ def _drawing(jobs: Sequence[Job], on_picture: Callable[[int, int], None] | None)
     if forking:
         context = multiprocessing.get_context("fork")
         procs = [context.Process(target=_draw_share, args=(sh,), name="report.pictures") for sh in shares]
-        for proc in procs:
-            proc.start()
+        with warnings.catch_warnings():
+            # Python 3.12+ warns of fork() beside threads (tqdm's monitor, Embree's pool); the worker
+            # only draws with matplotlib and touches none of their locks.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for proc in procs:
+                proc.start()
     try:
         yield
     except BaseException:

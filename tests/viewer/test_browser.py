@@ -112,3 +112,13 @@ def test_click_on_a_photo_tells_number_position_heading_pitch_mission(browser: o
         (item.x_m, item.y_m, item.z_m), abs=0.005
     )
     assert problems == []
+
+
+def test_make_test_installs_chromium() -> None:
+    """``make test`` depends on the chromium target (a dry run shows its apt-get step)."""
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[2]
+    out = subprocess.run(["make", "-n", "-C", str(repo), "test"], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    assert "apt-get install -y -qq chromium" in out.stdout
