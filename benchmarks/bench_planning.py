@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -100,23 +101,32 @@ def scenes(tmp: Path) -> list[Scene]:
     return [load_scene(str(p)) for p in site_files(tmp)]
 
 
-def cli_wall_s(site: Path, out: Path, *extra: str) -> float:
-    """Wall time of ``archcapture plan SITE -o OUT`` in a fresh process."""
+def cli_wall_s(site: Path, out: Path, *extra: str) -> tuple[float, float]:
+    """Wall time and CPU time (user + sys, its drawing process included) of ``archcapture plan``."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     command = [sys.executable, "-m", "archcapture", "plan", str(site), "-o", str(out), "--no-progress"]
     subprocess.run([*command, *extra], check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
+def _median(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    return sorted(r[0] for r in runs)[len(runs) // 2], sorted(r[1] for r in runs)[len(runs) // 2]
 
 
 def cli_table(sites: list[Path], planning_s: dict[str, float], tmp: Path, repeats: int) -> None:
+    """The whole command's wall time (what a user waits) and CPU time (what the load cannot change)."""
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"\n## archcapture plan, wall time (median of {repeats}; a fresh process each; load average {load})")
-    print(f"{'site':20s} {'planning s':>10s} {'plan CLI s':>10s} {'--report none s':>15s}")
+    print(f"\n## archcapture plan (median of {repeats}, a fresh process each; load average {load})")
+    head = ("site", "planning s", "plan wall s", "plan CPU s", "--report none wall s")
+    print(f"{head[0]:20s} {head[1]:>10s} {head[2]:>11s} {head[3]:>10s} {head[4]:>20s}")
     for site in sites:
         name = load_scene(str(site)).name
-        full = sorted(cli_wall_s(site, tmp / f"out-{name}") for _ in range(repeats))[repeats // 2]
-        bare = sorted(cli_wall_s(site, tmp / f"bare-{name}", "--report", "none") for _ in range(repeats))
-        print(f"{name:20s} {planning_s[name]:10.2f} {full:10.2f} {bare[repeats // 2]:15.2f}")
+        wall, cpu = _median([cli_wall_s(site, tmp / f"out-{name}") for _ in range(repeats)])
+        bare, _ = _median([cli_wall_s(site, tmp / f"none-{name}", "--report", "none") for _ in range(repeats)])
+        print(f"{name:20s} {planning_s[name]:10.2f} {wall:11.2f} {cpu:10.2f} {bare:20.2f}")
 
 
 def stage_table(scene: Scene, planning_s: dict[str, float]) -> object:
