@@ -125,7 +125,8 @@ def cli_table(sites: list[Path], planning_s: dict[str, float], tmp: Path, repeat
     for site in sites:
         name = load_scene(str(site)).name
         wall, cpu = _median([cli_wall_s(site, tmp / f"out-{name}") for _ in range(repeats)])
-        bare, _ = _median([cli_wall_s(site, tmp / f"none-{name}", "--report", "none") for _ in range(repeats)])
+        runs = [cli_wall_s(site, tmp / f"none-{name}", "--report", "none") for _ in range(repeats)]
+        bare, _ = _median(runs)
         print(f"{name:20s} {planning_s[name]:10.2f} {wall:11.2f} {cpu:10.2f} {bare:20.2f}")
 
 
