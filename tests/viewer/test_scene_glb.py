@@ -6,6 +6,7 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -129,13 +130,12 @@ def test_coverage_patches_sit_on_their_surface_and_are_coloured_by_count(planned
             assert c[0] > c[1], "unseen patches are drawn red"
 
 
-def test_view_of_a_run_adds_the_track_and_photos_coloured_by_error(planned: Path, tmp_path: Path) -> None:
+def _run_folder(planned: Path, run: Path) -> list[object]:
     """A run folder as the executor leaves it (survey.json, geotags.csv): photos taken 0..3 m off."""
     from executor.geotags import Geotag, write_csv
 
     survey = load_survey(planned / "survey.json")
-    run = tmp_path / "run"
-    run.mkdir()
+    run.mkdir(parents=True)
     (run / "survey.json").write_text((planned / "survey.json").read_text())
     flights = split_survey(survey)
     items = {it.id: (m.id, it) for m in survey.missions for it in m.photos}
@@ -167,6 +167,14 @@ def test_view_of_a_run_adds_the_track_and_photos_coloured_by_error(planned: Path
                 )
             )
     write_csv(tags, run / "geotags.csv")
+    return tags
+
+
+def test_view_of_a_run_adds_the_track_and_photos_coloured_by_error(planned: Path, tmp_path: Path) -> None:
+    survey = load_survey(planned / "survey.json")
+    flights = split_survey(survey)
+    run = tmp_path / "run"
+    tags: list[Any] = _run_folder(planned, run)
     result = run_cli("view", str(run), "--plan", str(planned), "--no-open")
     assert result.returncode == 0, result.stderr
     assert str(run / "viewer.html") in result.stdout
@@ -181,6 +189,41 @@ def test_view_of_a_run_adds_the_track_and_photos_coloured_by_error(planned: Path
     assert c0[1] > c0[0] and c1[0] > c1[1], "0 m should be green, 3 m red"
     with (run / "geotags.csv").open() as handle:
         assert len(list(csv.DictReader(handle))) == len(tags)
+
+
+def test_view_of_a_demo_run_reads_its_track_and_the_site(planned: Path, tmp_path: Path) -> None:
+    """The demo's layout (plan/, run/, track.jsonl beside them), the plan folder without a 3-D view:
+    the building comes from the survey's site file, the flown track from track.jsonl."""
+    import shutil
+
+    survey = load_survey(planned / "survey.json")
+    flights = split_survey(survey)
+    shutil.copytree(planned, tmp_path / "plan", ignore=shutil.ignore_patterns("scene.glb", "viewer.html"))
+    _run_folder(planned, tmp_path / "run")
+    samples = []
+    for flight in flights:
+        for item in flight.items:
+            samples.append(
+                {
+                    "latitude_deg": item.latitude_deg,
+                    "longitude_deg": item.longitude_deg,
+                    "relative_altitude_m": item.relative_altitude_m,
+                    "armed": True,
+                }
+            )
+        samples.append({**samples[-1], "armed": False})  # landed: the next samples are the next flight
+    (tmp_path / "track.jsonl").write_text("".join(json.dumps(x) + "\n" for x in samples))
+    result = run_cli("view", str(tmp_path / "run"), "--no-open")
+    assert result.returncode == 0, result.stderr
+    scene = trimesh.load(tmp_path / "run" / "scene.glb", force="scene")
+    assert len(_children(scene, "building")) >= 1 and _children(scene, "coverage") == []
+    flown = _children(scene, "flown")
+    assert len(flown) == len(flights)
+    for name, flight in zip(flown, flights, strict=True):
+        pts = _segments(scene, name).reshape(-1, 3)
+        want = np.array([[it.x_m, it.y_m, it.z_m] for it in flight.items])
+        assert np.abs(pts[::2][: len(want) - 1] - want[:-1]).max() < 0.05
+    assert scene.metadata["archcapture"]["track_source"] == "track.jsonl"
 
 
 def test_view_bad_folder_is_one_line_exit_2(tmp_path: Path) -> None:
