@@ -100,9 +100,9 @@ function buildPanel(meta) {
   }
   const legend = document.getElementById('legend');
   const k = meta.k;
-  const swatches = [[0, '#e62828'], [Math.max(1, Math.floor(k / 2)), '#e6c828'], [k, '#28aa28']];
-  legend.innerHTML = '<b>coverage</b><br>' + swatches.map(([v, c]) =>
-    `<span class="swatch" style="background:${c}"></span>${v === k ? '&ge; ' + k : v} photos`).join('<br>')
+  legend.innerHTML = '<b>coverage</b><br>' + meta.coverage_legend.map(([v, c]) =>
+    `<span class="swatch" style="background:${c}"></span>${v === k ? '&ge; ' + k : v} photo${v === 1 ? '' : 's'}`)
+    .join('<br>')
     + (meta.error_scale_m ? `<br><b>photos taken</b><br>error 0 &rarr; ${meta.error_scale_m} m: green &rarr; red` : '')
     + '<br><i>transit legs dashed</i>';
 }

@@ -383,12 +383,17 @@ def build_scene(view: ViewInput) -> trimesh.Scene:
     _paths(b, survey, flights)
     _frusta(b, survey, flights)
     _site_marks(b, survey)
+    k = survey.plan.k
     b.scene.metadata["archcapture"] = {
         "survey": survey.name,
         "k": survey.plan.k,
         "photos": len(survey.photo_ids),
         "missions": [{"id": m.id, "kind": m.kind.value, "altitude_m": m.altitude_m} for m in survey.missions],
         "flights": len(flights),
+        "coverage_legend": [
+            [int(v), "#" + "".join(f"{int(c):02x}" for c in rgba[:3])]
+            for v, rgba in zip(range(k + 1), coverage_colours(range(k + 1), k), strict=True)
+        ],
         "nodes": b.info,
     }
     return b.scene
