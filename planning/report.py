@@ -244,8 +244,8 @@ def write_report(
     try:
         jobs = _picture_jobs(survey, scene, staging, details) if pictures else []
         ours = base = roof = None
+        t_pictures = t0 = time.perf_counter()
         with _drawing(jobs, on_picture):
-            t0 = time.perf_counter()
             if evaluate:
                 check = check_scene(scene)
                 ours = evaluate_survey(survey, scene, check=check)
@@ -255,9 +255,8 @@ def write_report(
                     on_stage("3-D check", time.perf_counter() - t0)
             if meanwhile is not None:
                 meanwhile(ours, roof)
-            t0 = time.perf_counter()
         if on_stage is not None and jobs:
-            on_stage("pictures", time.perf_counter() - t0)
+            on_stage("pictures (drawn alongside)", time.perf_counter() - t_pictures)
         for picture, _ in jobs:
             picture.replace(out / picture.name)
     finally:
