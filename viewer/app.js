@@ -100,10 +100,10 @@ function buildPanel(meta) {
   }
   const legend = document.getElementById('legend');
   const k = meta.k;
-  legend.innerHTML = '<b>coverage</b><br>' + meta.coverage_legend.map(([v, c]) =>
+  legend.innerHTML = (state.groups.coverage ? '<b>coverage</b><br>' : '') + (state.groups.coverage ? meta.coverage_legend : []).map(([v, c]) =>
     `<span class="swatch" style="background:${c}"></span>${v === k ? '&ge; ' + k : v} photo${v === 1 ? '' : 's'}`)
     .join('<br>')
-    + (meta.error_scale_m ? `<br><b>photos taken</b><br>error 0 &rarr; ${meta.error_scale_m} m: green &rarr; red` : '')
+    + (meta.error_scale_m ? `${state.groups.coverage ? '<br>' : ''}<b>photos taken</b><br>error 0 &rarr; ${meta.error_scale_m} m: green &rarr; red` : '')
     + '<br><i>transit legs dashed</i>';
 }
 
@@ -170,7 +170,7 @@ function onLoad(gltf) {
   prepare(root);
   for (const group of Object.keys(GROUP_LABELS)) {
     const obj = root.getObjectByName(group);
-    if (obj) state.groups[group] = obj;
+    if (obj && obj.children.length) state.groups[group] = obj;
   }
   state.frusta = state.groups.frusta ? state.groups.frusta.children.length : 0;
   state.taken = state.groups.taken ? state.groups.taken.children.length : 0;
