@@ -2,8 +2,8 @@
 
 The pictures are drawn in a forked worker process while this process runs the 3-D check (one
 shared ray-casting scene for the plan and the baseline) and whatever the caller hands in as
-``meanwhile`` (the CLI writes the 3-D view there): on 2 cores that hides most of the drawing.
-Where ``fork`` is not available they are drawn here, one after the other.
+``meanwhile`` (the CLI writes the survey and the 3-D view there), then this process draws what
+is left beside the worker. Where ``fork`` is not available they are drawn here, one by one.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from missions.model import Mission, MissionKind, Survey
 from planning.boundary import footprint_all
@@ -32,8 +33,8 @@ from planning.scene import Scene
 
 __all__ = ["PICTURE_WORKERS", "report_markdown", "write_report"]
 
-# One forked drawing process: with the parent busy meanwhile (outputs, 3-D check, 3-D view) the two fill
-# both cores; a second worker cost 0.5 s more CPU (its own matplotlib import, its own font cache) for no
+# One forked drawing process, which this process joins once its own work (outputs, 3-D check, 3-D
+# view) is done: a second worker cost 0.5 s more CPU (its own matplotlib import and font cache) for no
 # speed on 2 cores, and the machine is shared.
 PICTURE_WORKERS = 1
 POLL_S = 0.05
@@ -171,26 +172,46 @@ def _draw_share(jobs: Sequence[Job]) -> None:
         draw()
 
 
+def _draw_claimed(jobs: Sequence[Job], counter: Any) -> None:
+    """Draw the next unclaimed job until none is left (the worker and, once free, this process)."""
+    while True:
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        if index >= len(jobs):
+            return
+        jobs[index][1]()
+
+
 @contextmanager
 def _drawing(jobs: Sequence[Job], on_picture: Callable[[int, int], None] | None) -> Iterator[None]:
-    """Draw ``jobs`` in forked workers while the body runs, and wait for them on the way out.
+    """Draw ``jobs`` in a forked worker while the body runs; then help it, and wait for it.
 
-    When the body raises (say the survey failed its safety check), the workers are stopped and
-    the caller throws their staging folder away: no picture of a refused plan is left behind.
+    Jobs are claimed one at a time from a shared counter, so this process, once the body is done,
+    draws whatever the worker has not started: on a loaded machine the worker alone set the end.
+    When the body raises (say the survey failed its safety check), the worker is stopped and the
+    caller throws the staging folder away: no picture of a refused plan is left behind.
     """
-    workers = min(PICTURE_WORKERS, len(jobs))
-    forking = workers >= 1 and "fork" in multiprocessing.get_all_start_methods()
-    shares = [list(jobs[i::workers]) for i in range(workers)] if forking else []
-    procs = []
-    if forking:
-        context = multiprocessing.get_context("fork")
-        procs = [context.Process(target=_draw_share, args=(sh,), name="report.pictures") for sh in shares]
-        with warnings.catch_warnings():
-            # Python 3.12+ warns of fork() beside threads (tqdm's monitor, Embree's pool); the worker
-            # only draws with matplotlib and touches none of their locks.
-            warnings.simplefilter("ignore", DeprecationWarning)
-            for proc in procs:
-                proc.start()
+    forking = bool(jobs) and PICTURE_WORKERS >= 1 and "fork" in multiprocessing.get_all_start_methods()
+    if not forking:
+        yield
+        for i, (_, draw) in enumerate(jobs):
+            draw()
+            if on_picture is not None:
+                on_picture(i + 1, len(jobs))
+        return
+    context = multiprocessing.get_context("fork")
+    counter = context.Value("i", 0)
+    procs = [
+        context.Process(target=_draw_claimed, args=(jobs, counter), name="report.pictures")
+        for _ in range(PICTURE_WORKERS)
+    ]
+    with warnings.catch_warnings():
+        # Python 3.12+ warns of fork() beside threads (tqdm's monitor, Embree's pool); the worker
+        # only draws with matplotlib and touches none of their locks.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        for proc in procs:
+            proc.start()
     try:
         yield
     except BaseException:
@@ -198,20 +219,15 @@ def _drawing(jobs: Sequence[Job], on_picture: Callable[[int, int], None] | None)
             proc.terminate()
             proc.join()
         raise
-    if not forking:
-        for i, (_, draw) in enumerate(jobs):
-            draw()
-            if on_picture is not None:
-                on_picture(i + 1, len(jobs))
-        return
+    _draw_claimed(jobs, counter)
     while any(proc.is_alive() for proc in procs):
         if on_picture is not None:
             on_picture(sum(path.exists() for path, _ in jobs), len(jobs))
         time.sleep(POLL_S)
-    for proc, share in zip(procs, shares, strict=True):
+    for proc in procs:
         proc.join()
-        if proc.exitcode != 0:  # draw it here so that the error surfaces with its traceback
-            _draw_share(share)
+    missing = [job for job in jobs if not job[0].exists()]  # a worker died: draw here, errors surface
+    _draw_share(missing)
     if on_picture is not None:
         on_picture(len(jobs), len(jobs))
 

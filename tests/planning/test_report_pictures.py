@@ -49,3 +49,24 @@ def test_roof_picture_of_a_planned_survey_shows_the_roof(tmp_path: Path) -> None
     grey = (abs(r - g) < 6) & (abs(g - b) < 6) & (r > 60) & (r < 235)
     assert grey.mean() > 0.05
     assert not list(tmp_path.glob(".pictures-*")), "the staging folder is removed"
+
+
+def test_a_refused_plan_leaves_no_picture_behind(tmp_path: Path) -> None:
+    """When the caller's step fails while the pictures are drawn (say the safety check refuses the
+    survey), the drawing stops, nothing is written and no staging folder is left."""
+    import pytest
+
+    from planning.pipeline import plan_details
+    from planning.report import write_report
+    from planning.scene import load_scene
+
+    site = Path(__file__).resolve().parents[2] / "examples" / "sites" / "synthetic-box" / "site.yaml"
+    scene = load_scene(site)
+    details = plan_details(scene)
+
+    def refuse(*_: object) -> None:
+        raise RuntimeError("refused")
+
+    with pytest.raises(RuntimeError, match="refused"):
+        write_report(details.survey, scene, tmp_path, details, meanwhile=refuse)
+    assert list(tmp_path.iterdir()) == []
