@@ -1,18 +1,46 @@
-"""``OUT/report.md`` and its pictures: what was planned, how well it covers, how safe it is."""
+"""``OUT/report.md`` and its pictures: what was planned, how well it covers, how safe it is.
+
+The pictures are drawn in a forked worker process while this process runs the 3-D check (one
+shared ray-casting scene for the plan and the baseline) and whatever the caller hands in as
+``meanwhile`` (the CLI writes the survey and the 3-D view there), then this process draws what
+is left beside the worker. Where ``fork`` is not available they are drawn here, one by one.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import shutil
+import tempfile
+import time
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
-from missions.model import MissionKind, Survey
+from missions.model import Mission, MissionKind, Survey
 from planning.boundary import footprint_all
-from planning.evaluate import Evaluation, baseline_photos, evaluate_photos, evaluate_survey
+from planning.evaluate import (
+    Evaluation,
+    baseline_photos,
+    check_scene,
+    evaluate_photos,
+    evaluate_roof,
+    evaluate_survey,
+)
 from planning.pipeline import PlanDetails, plan_details
-from planning.plotting import plot_mission, plot_overview
 from planning.scene import Scene
 from planning.shortfall import shortfall
 
-__all__ = ["report_markdown", "write_report"]
+__all__ = ["PICTURE_WORKERS", "report_markdown", "write_report"]
+
+# One forked drawing process, which this process joins once its own work (outputs, 3-D check, 3-D
+# view) is done: a second worker cost 0.5 s more CPU (its own matplotlib import and font cache) for no
+# speed on 2 cores, and the machine is shared.
+PICTURE_WORKERS = 1
+POLL_S = 0.05
+
+Job = tuple[Path, Callable[[], Path]]
 
 
 def _pct(x: float | None) -> str:
@@ -123,6 +151,98 @@ def report_markdown(
     return "\n".join(lines)
 
 
+def _picture_jobs(survey: Survey, scene: Scene, out: Path, details: PlanDetails) -> list[Job]:
+    """One job per picture: the overview, then one per mission (the roof's with every roof polygon).
+
+    matplotlib is imported by the jobs, so it loads in the drawing workers and never here.
+    """
+    outline = footprint_all(scene)
+    roofs = [(level.footprint, level.height_m) for level in scene.levels]
+    take = (survey.takeoff.x_m, survey.takeoff.y_m)
+
+    def overview(path: Path = out / "overview.png") -> Path:
+        from planning.plotting import plot_overview
+
+        return plot_overview(path, survey, outline)
+
+    jobs: list[Job] = [(out / "overview.png", overview)]
+    for m in survey.missions:
+
+        def draw(path: Path = out / f"plan-{m.id}.png", m: Mission = m) -> Path:
+            from planning.plotting import RoofPolygon, plot_mission
+
+            polygons = [RoofPolygon(poly, height) for poly, height in roofs]
+            return plot_mission(path, m, details.walls.get(m.id), take, outline=outline, roofs=polygons)
+
+        jobs.append((out / f"plan-{m.id}.png", draw))
+    return jobs
+
+
+def _draw_share(jobs: Sequence[Job]) -> None:
+    for _, draw in jobs:
+        draw()
+
+
+def _draw_claimed(jobs: Sequence[Job], counter: Any) -> None:
+    """Draw the next unclaimed job until none is left (the worker and, once free, this process)."""
+    while True:
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        if index >= len(jobs):
+            return
+        jobs[index][1]()
+
+
+@contextmanager
+def _drawing(jobs: Sequence[Job], on_picture: Callable[[int, int], None] | None) -> Iterator[None]:
+    """Draw ``jobs`` in a forked worker while the body runs; then help it, and wait for it.
+
+    Jobs are claimed one at a time from a shared counter, so this process, once the body is done,
+    draws whatever the worker has not started: on a loaded machine the worker alone set the end.
+    When the body raises (say the survey failed its safety check), the worker is stopped and the
+    caller throws the staging folder away: no picture of a refused plan is left behind.
+    """
+    forking = bool(jobs) and PICTURE_WORKERS >= 1 and "fork" in multiprocessing.get_all_start_methods()
+    if not forking:
+        yield
+        for i, (_, draw) in enumerate(jobs):
+            draw()
+            if on_picture is not None:
+                on_picture(i + 1, len(jobs))
+        return
+    context = multiprocessing.get_context("fork")
+    counter = context.Value("i", 0)
+    procs = [
+        context.Process(target=_draw_claimed, args=(jobs, counter), name="report.pictures")
+        for _ in range(PICTURE_WORKERS)
+    ]
+    with warnings.catch_warnings():
+        # Python 3.12+ warns of fork() beside threads (tqdm's monitor, Embree's pool); the worker
+        # only draws with matplotlib and touches none of their locks.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        for proc in procs:
+            proc.start()
+    try:
+        yield
+    except BaseException:
+        for proc in procs:
+            proc.terminate()
+            proc.join()
+        raise
+    _draw_claimed(jobs, counter)
+    while any(proc.is_alive() for proc in procs):
+        if on_picture is not None:
+            on_picture(sum(path.exists() for path, _ in jobs), len(jobs))
+        time.sleep(POLL_S)
+    for proc in procs:
+        proc.join()
+    missing = [job for job in jobs if not job[0].exists()]  # a worker died: draw here, errors surface
+    _draw_share(missing)
+    if on_picture is not None:
+        on_picture(len(jobs), len(jobs))
+
+
 def write_report(
     survey: Survey,
     scene: Scene,
@@ -130,18 +250,44 @@ def write_report(
     details: PlanDetails | None = None,
     *,
     evaluate: bool = True,
+    baseline: bool = True,
+    pictures: bool = True,
+    meanwhile: Callable[[Evaluation | None, Evaluation | None], None] | None = None,
+    on_stage: Callable[[str, float], None] | None = None,
+    on_picture: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Write ``report.md``, ``overview.png`` and one ``plan-<mission>.png`` per mission into ``out_dir``."""
+    """Write ``report.md``, ``overview.png`` and one ``plan-<mission>.png`` per mission into ``out_dir``.
+
+    ``evaluate`` runs the independent 3-D check (``baseline``: of the evenly spaced baseline too);
+    ``meanwhile`` is called with the plan's wall and roof checks while the pictures are still being
+    drawn (the roof check is not in the report: it colours the 3-D view's roof);
+    ``on_stage(name, seconds)`` hears of each finished stage, ``on_picture(done, total)`` of pictures.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if details is None or details.survey is not survey:
         details = plan_details(scene)
-    pictures = [plot_overview(out / "overview.png", survey, footprint_all(scene)).name]
-    take = (survey.takeoff.x_m, survey.takeoff.y_m)
-    for m in survey.missions:
-        pictures.append(plot_mission(out / f"plan-{m.id}.png", m, details.walls.get(m.id), take).name)
-    ours = evaluate_survey(survey, scene) if evaluate else None
-    base = evaluate_photos(scene, baseline_photos(scene)) if evaluate else None
+    staging = Path(tempfile.mkdtemp(prefix=".pictures-", dir=out))
+    try:
+        jobs = _picture_jobs(survey, scene, staging, details) if pictures else []
+        ours = base = roof = None
+        t_pictures = t0 = time.perf_counter()
+        with _drawing(jobs, on_picture):
+            if evaluate:
+                check = check_scene(scene)
+                ours = evaluate_survey(survey, scene, check=check)
+                roof = evaluate_roof(survey, scene) if meanwhile is not None else None
+                base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
+                if on_stage is not None:
+                    on_stage("3-D check", time.perf_counter() - t0)
+            if meanwhile is not None:
+                meanwhile(ours, roof)
+        if on_stage is not None and jobs:
+            on_stage("pictures (drawn alongside)", time.perf_counter() - t_pictures)
+        for picture, _ in jobs:
+            picture.replace(out / picture.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     plan = survey.plan
     unseen = shortfall(details.walls, plan.k, plan.range_m, plan.max_incidence_deg).lines(plan.k)
     if ours is not None:
@@ -150,6 +296,8 @@ def write_report(
             f"`planning.evaluate`): {_pct(ours.observable_fraction)} %."
         )
     path = out / "report.md"
-    text = report_markdown(survey, ours, base, pictures, scene.site_model.summary(), unseen)
+    text = report_markdown(
+        survey, ours, base, [p.name for p, _ in jobs], scene.site_model.summary(), unseen
+    )
     path.write_text(text, encoding="utf-8")
     return path

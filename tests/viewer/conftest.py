@@ -1,0 +1,5 @@
+"""Viewer test fixtures (defined in viewer_fixtures.py so test modules can import helpers)."""
+
+from viewer_fixtures import planned
+
+__all__ = ["planned"]
