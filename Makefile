@@ -6,12 +6,15 @@ STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: demo test install mosquitto bench clean
+.PHONY: demo test install mosquitto exiftool osmesa bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	# pyrender pins PyOpenGL 3.1.0, whose OSMesa binding lacks OSMesaCreateContextAttribs: the
+	# offscreen renderer needs >= 3.1.5 (pip notes the pin conflict and installs it all the same)
+	$(BIN)/python -m pip install --quiet "PyOpenGL==3.1.10"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -22,15 +25,28 @@ mosquitto:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq mosquitto; }
 
+# The dataset tests write and read tags with the real exiftool (Debian's libimage-exiftool-perl).
+exiftool:
+	@command -v exiftool >/dev/null 2>&1 || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libimage-exiftool-perl; }
+
+# The reconstruction check renders offscreen with pyrender on Mesa's OSMesa (CPU, no display).
+osmesa:
+	@ldconfig -p 2>/dev/null | grep -q libOSMesa.so || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libosmesa6; }
+
 demo: $(STAMP)
 	$(BIN)/archcapture demo $(DEMO_ARGS)
 
-test: $(STAMP) mosquitto
+test: $(STAMP) mosquitto exiftool osmesa
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_planning.py
 	$(BIN)/python benchmarks/bench_executor.py
+	$(BIN)/python benchmarks/bench_reconstruction.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -20,7 +20,14 @@ from missions.errors import ArchcaptureError
 __all__ = ["build_parser", "main"]
 
 # Modules whose register(subparsers) adds sub-commands, in the order --help lists them.
-COMMAND_MODULES = ("planning.cli", "executor.cli", "missions.cli", "archcapture.demo")
+COMMAND_MODULES = (
+    "planning.cli",
+    "executor.cli",
+    "missions.cli",
+    "dataset.cli",
+    "reconstruction.cli",
+    "archcapture.demo",
+)
 
 
 def _run_simulator(args: argparse.Namespace) -> int:

@@ -76,6 +76,22 @@ PUBLIC = {
         "SurveyFileError",
     ],
     "planning.scene": ["Level", "Obstacle", "Scene", "load_scene"],
+    "dataset": [
+        "DatasetReport",
+        "JournalGeotag",
+        "MatchResult",
+        "build_dataset",
+        "match_images",
+        "read_geotags",
+    ],
+    "reconstruction": [
+        "GroundTruth",
+        "ReconstructionReport",
+        "load_truth",
+        "reconstruct_poses",
+        "reconstruct_survey",
+        "survey_poses",
+    ],
 }
 
 
@@ -144,8 +160,19 @@ def test_every_command_is_there_with_help() -> None:
 
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices  # type: ignore[union-attr]
-    assert set(commands) >= {"plan", "fly", "serve", "sim", "demo", "schema", "export", "check"}
-    for name in ("plan", "schema", "export", "check"):
+    assert set(commands) >= {
+        "plan",
+        "fly",
+        "serve",
+        "sim",
+        "demo",
+        "schema",
+        "export",
+        "check",
+        "dataset",
+        "reconstruct",
+    }
+    for name in ("plan", "schema", "export", "check", "dataset", "reconstruct"):
         assert commands[name].format_help().count("\n") > 3
 
 
@@ -162,6 +189,19 @@ def test_missions_package_exports_the_model() -> None:
     from missions import model
 
     assert set(model.__all__) - {"XY"} <= set(missions.__all__)
+
+
+def test_dataset_and_reconstruction_import_neither_executor_nor_simulator() -> None:
+    """They read run folders as files: the executor and the simulator are not theirs to import."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, dataset, dataset.cli, reconstruction, reconstruction.cli, reconstruction.sfm, "
+        "reconstruction.render\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('executor', 'simulator')]\nassert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
 def test_missions_imports_no_other_package() -> None:

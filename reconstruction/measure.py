@@ -1,0 +1,138 @@
+"""Measure a reconstruction against the ground truth: registration, camera error, accuracy, completeness.
+
+* **registered**: photos in any aligned model / photos taken; the models' sizes say whether
+  the survey came out as one piece (a roof grid that never joins the walls makes two).
+* **camera error**: distance of each registered camera centre, after the model's similarity
+  alignment to the geotags, from where the photo was really taken.
+* **accuracy** (the paper's measure): distance of each reconstructed point of the building
+  (inside its bounding box grown by ``ACCURACY_MARGIN_M``) to the nearest true surface of the
+  scene; mean, RMS and 95th percentile, plus robust figures (the median, and the RMS over points
+  seen in at least 3 photos), because a few two-view points far off drive the RMS.
+* **completeness**: the share of wall and roof samples (every 0.25 m, see ``reconstruction.truth``)
+  with a reconstructed point within ``COMPLETENESS_TOLERANCE_M``, per level and overall.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import trimesh
+from scipy.spatial import cKDTree
+
+from reconstruction.sfm import SfmModel
+from reconstruction.truth import GroundTruth
+
+__all__ = [
+    "ACCURACY_MARGIN_M",
+    "COMPLETENESS_TOLERANCE_M",
+    "Accuracy",
+    "Completeness",
+    "accuracy",
+    "camera_errors",
+    "completeness",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+COMPLETENESS_TOLERANCE_M = 0.2  # the issue's tolerance: a sample is reached by a point this close
+ACCURACY_MARGIN_M = 1.0  # points this far outside the building's box are not the building's
+MIN_TRACK_ROBUST = 3
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    """Distances of reconstructed building points to the true surface, in metres (NaN: no points)."""
+
+    points: int
+    mean_m: float
+    rms_m: float
+    p95_m: float
+    median_m: float
+    rms_3view_m: float
+    points_3view: int
+
+
+@dataclass(frozen=True)
+class Completeness:
+    """Shares of wall and roof samples reached, overall and per level (NaN where a level has none)."""
+
+    overall: float
+    wall: float
+    roof: float
+    per_level_wall: tuple[float, ...]
+    per_level_roof: tuple[float, ...]
+
+
+def camera_errors(models: Sequence[SfmModel], truth_positions: dict[str, FloatArray]) -> FloatArray:
+    """Distance of every registered, aligned camera centre from its true position."""
+    errors = [
+        np.linalg.norm(m.camera_centres - np.array([truth_positions[n] for n in m.image_names]), axis=1)
+        for m in models
+        if m.aligned and m.image_names
+    ]
+    return np.concatenate(errors) if errors else np.zeros(0)
+
+
+def _aligned_points(models: Sequence[SfmModel]) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    aligned = [m for m in models if m.aligned]
+    if not aligned:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    return np.concatenate([m.points for m in aligned]), np.concatenate([m.track_lengths for m in aligned])
+
+
+def _nan_stats(values: FloatArray) -> tuple[float, float, float, float]:
+    if len(values) == 0:
+        return (float("nan"),) * 4
+    return (
+        float(values.mean()),
+        float(np.sqrt((values**2).mean())),
+        float(np.percentile(values, 95)),
+        float(np.median(values)),
+    )
+
+
+def accuracy(models: Sequence[SfmModel], truth: GroundTruth) -> Accuracy:
+    """Point-to-surface distances of the building's reconstructed points."""
+    points, tracks = _aligned_points(models)
+    low, high = truth.building_bounds[0] - ACCURACY_MARGIN_M, truth.building_bounds[1] + ACCURACY_MARGIN_M
+    inside = np.all((points >= low) & (points <= high), axis=1)
+    points, tracks = points[inside], tracks[inside]
+    if len(points):
+        _, distance, _ = trimesh.proximity.closest_point(truth.scene_mesh, points)  # type: ignore[no-untyped-call]
+        distance = np.asarray(distance, dtype=float)
+    else:
+        distance = np.zeros(0)
+    mean, rms, p95, median = _nan_stats(distance)
+    robust = distance[tracks >= MIN_TRACK_ROBUST]
+    rms3 = float(np.sqrt((robust**2).mean())) if len(robust) else float("nan")
+    return Accuracy(len(distance), mean, rms, p95, median, rms3, len(robust))
+
+
+def _share(mask: npt.NDArray[np.bool_], reached: npt.NDArray[np.bool_]) -> float:
+    count = int(mask.sum())
+    return float(reached[mask].sum()) / count if count else float("nan")
+
+
+def completeness(
+    models: Sequence[SfmModel], truth: GroundTruth, tolerance_m: float = COMPLETENESS_TOLERANCE_M
+) -> Completeness:
+    """Which wall and roof samples have a reconstructed point within ``tolerance_m``."""
+    samples = truth.samples
+    points, _ = _aligned_points(models)
+    if len(points):
+        distance, _ = cKDTree(points).query(samples.points, distance_upper_bound=tolerance_m)
+        reached = np.isfinite(distance)
+    else:
+        reached = np.zeros(len(samples.points), bool)
+    wall, roof = ~samples.is_roof, samples.is_roof
+    levels = range(len(truth.level_names))
+    return Completeness(
+        overall=_share(np.ones_like(reached), reached),
+        wall=_share(wall, reached),
+        roof=_share(roof, reached),
+        per_level_wall=tuple(_share(wall & (samples.level == i), reached) for i in levels),
+        per_level_roof=tuple(_share(roof & (samples.level == i), reached) for i in levels),
+    )

@@ -1,0 +1,199 @@
+"""Structure from Motion with pycolmap on the CPU: SIFT, spatial pairs from the geotags, incremental mapping.
+
+The settings are the ones measured fast enough on two shared cores (docs/reconstruction.md):
+
+* SIFT at ``first_octave = 0`` (the default -1 doubles the image first and is 2-3x slower; the
+  rendered photos are sharp, so the finest octave adds little);
+* pairs from the position priors (``match_spatial``, ``SPATIAL_NEIGHBOURS`` nearest within
+  ``SPATIAL_MAX_DISTANCE_M``), never exhaustive: exhaustive grows with the square of the photos;
+* the intrinsics fixed (the photos are rendered with a known pinhole), lighter local and global
+  bundle adjustment;
+* the position priors also enter the mapper (``use_prior_position``), so models come out in the
+  local ENU frame and separate models are not merged by a wrong guess.
+
+Every model the mapper makes is kept: how many there are, and how big, is one of the measures.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from dataset.colmap import write_pose_priors
+from missions.errors import ArchcaptureError
+from reconstruction.render import Intrinsics
+
+__all__ = [
+    "SPATIAL_MAX_DISTANCE_M",
+    "SPATIAL_NEIGHBOURS",
+    "SfmError",
+    "SfmModel",
+    "SfmSettings",
+    "run_sfm",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+SPATIAL_NEIGHBOURS = 10
+SPATIAL_MAX_DISTANCE_M = 40.0
+PRIOR_STDDEV_M = 0.5  # position prior uncertainty given to the mapper (planned or GNSS-tagged poses)
+
+
+class SfmError(ArchcaptureError):
+    """pycolmap failed on the photos (not bad user input): exit 1."""
+
+
+@dataclass(frozen=True)
+class SfmSettings:
+    """The knobs of one SfM run (defaults: the measured ones)."""
+
+    first_octave: int = 0
+    max_num_features: int = 4096
+    neighbours: int = SPATIAL_NEIGHBOURS
+    max_distance_m: float = SPATIAL_MAX_DISTANCE_M
+    threads: int = max(1, min(2, os.cpu_count() or 1))
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SfmModel:
+    """One reconstructed model: registered photos with their camera centres, and the sparse points."""
+
+    image_names: tuple[str, ...]
+    camera_centres: FloatArray  # (M, 3), in the frame the model was aligned to
+    points: FloatArray  # (P, 3)
+    track_lengths: npt.NDArray[np.int64]  # (P,) views per point
+    aligned: bool  # False: fewer than 3 geotagged photos, left in its own frame
+
+
+def _pycolmap() -> Any:
+    import pycolmap
+
+    return pycolmap
+
+
+def _extract(database: Path, images: Path, names: Sequence[str], k: Intrinsics, s: SfmSettings) -> None:
+    pycolmap = _pycolmap()
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "PINHOLE"
+    reader.camera_params = f"{k.fx},{k.fy},{k.cx},{k.cy}"
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = s.threads
+    extraction.sift.first_octave = s.first_octave
+    extraction.sift.max_num_features = s.max_num_features
+    pycolmap.extract_features(
+        str(database),
+        str(images),
+        image_names=list(names),
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
+    )
+
+
+def _match(database: Path, s: SfmSettings) -> None:
+    pycolmap = _pycolmap()
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = s.threads
+    pairing = pycolmap.SpatialPairingOptions()
+    pairing.max_num_neighbors = s.neighbours
+    pairing.max_distance = s.max_distance_m
+    pairing.ignore_z = False
+    pairing.num_threads = s.threads
+    pycolmap.match_spatial(
+        str(database), matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+    )
+
+
+def _mapper_options(s: SfmSettings) -> Any:
+    pycolmap = _pycolmap()
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = s.threads
+    options.random_seed = s.seed
+    options.ba_refine_focal_length = False
+    options.ba_refine_principal_point = False
+    options.ba_refine_extra_params = False
+    options.ba_local_max_num_iterations = 15
+    options.ba_global_max_num_iterations = 30
+    options.ba_global_max_refinements = 2
+    options.ba_global_frames_ratio = 1.3
+    options.ba_global_points_ratio = 1.3
+    options.min_model_size = 3
+    options.use_prior_position = True
+    options.use_robust_loss_on_prior_position = True
+    options.extract_colors = False
+    return options
+
+
+def _model(reconstruction: Any, names: Sequence[str], positions: FloatArray) -> SfmModel:
+    """Align one pycolmap model to the priors (a similarity from camera centres) and read it out."""
+    pycolmap = _pycolmap()
+    by_name = dict(zip(names, positions, strict=True))
+    registered = [img for img in reconstruction.images.values() if img.has_pose]
+    known = [img.name for img in registered if img.name in by_name]
+    aligned = False
+    if len(known) >= 3:
+        ransac = pycolmap.RANSACOptions()
+        ransac.max_error = 1.0
+        sim = pycolmap.align_reconstruction_to_locations(
+            reconstruction, known, np.array([by_name[n] for n in known]), 3, ransac
+        )
+        if sim is not None:
+            reconstruction.transform(sim)
+            aligned = True
+    images = [img for img in reconstruction.images.values() if img.has_pose]
+    centres = np.array([img.projection_center() for img in images], dtype=float).reshape(-1, 3)
+    points = reconstruction.points3D.values()
+    xyz = np.array([p.xyz for p in points], dtype=float).reshape(-1, 3)
+    tracks = np.array([p.track.length() for p in points], dtype=np.int64)
+    return SfmModel(tuple(img.name for img in images), centres, xyz, tracks, aligned)
+
+
+def run_sfm(
+    work_dir: Path,
+    image_dir: Path,
+    names: Sequence[str],
+    positions: FloatArray,
+    intrinsics: Intrinsics,
+    settings: SfmSettings | None = None,
+) -> tuple[list[SfmModel], dict[str, float]]:
+    """Every model pycolmap reconstructs from the photos ``names`` in ``image_dir`` (largest first).
+
+    ``positions`` (N, 3) are the geotags in the local frame: they pair the photos, anchor the
+    mapper and align each model. Returns the models and the time of each stage in seconds.
+    """
+    import time
+
+    s = settings or SfmSettings()
+    pycolmap = _pycolmap()
+    pycolmap.set_random_seed(s.seed)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    database = work_dir / "database.db"
+    if database.exists():
+        database.unlink()
+    times: dict[str, float] = {}
+    try:
+        t0 = time.perf_counter()
+        _extract(database, image_dir, names, intrinsics, s)
+        write_pose_priors(database, names, positions, PRIOR_STDDEV_M)
+        times["features_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        _match(database, s)
+        times["matching_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        sparse = work_dir / "sparse"
+        sparse.mkdir(exist_ok=True)
+        found = pycolmap.incremental_mapping(str(database), str(image_dir), str(sparse), _mapper_options(s))
+        times["mapping_s"] = time.perf_counter() - t0
+    except (RuntimeError, ValueError) as exc:
+        raise SfmError(f"pycolmap failed: {exc}", source=str(work_dir)) from exc
+    models = [_model(rec, names, positions) for rec in found.values()]
+    models.sort(key=lambda m: len(m.image_names), reverse=True)
+    return models, times
