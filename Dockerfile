@@ -24,6 +24,8 @@ COPY missions/ missions/
 COPY planning/ planning/
 COPY executor/ executor/
 COPY simulator/ simulator/
+COPY dataset/ dataset/
+COPY reconstruction/ reconstruction/
 COPY examples/ examples/
 # A plain (not editable) install; the example sites stay in /opt/archcapture/examples for "demo".
 # A compiler is there only for dependencies without a wheel for this platform (scikit-fmm builds

@@ -133,8 +133,9 @@ def _cm(x: float | None) -> str:
 def table(results: dict[str, dict[str, ReconstructionReport]]) -> str:
     head = (
         "| site | plan | photos | flight (est.) | registered | models (sizes) | camera error median | "
-        "accuracy mean / RMS / p95 / median (cm) | completeness wall / roof / all |\n"
-        "|---|---|---|---|---|---|---|---|---|"
+        "accuracy mean / RMS / p95 / median (cm) | surface to points mean (cm) | "
+        "completeness wall / roof / all |\n"
+        "|---|---|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for site, plans in results.items():
@@ -144,7 +145,8 @@ def table(results: dict[str, dict[str, ReconstructionReport]]) -> str:
                 f"{_pct(r.registered)} | "
                 f"{r.models} ({', '.join(map(str, r.model_sizes))}) | {_cm(r.camera_error_median_m)} cm | "
                 f"{_cm(r.accuracy_mean_m)} / {_cm(r.accuracy_rms_m)} / {_cm(r.accuracy_p95_m)} / "
-                f"{_cm(r.accuracy_median_m)} | {_pct(r.completeness_wall)} / {_pct(r.completeness_roof)} / "
+                f"{_cm(r.accuracy_median_m)} | {_cm(r.surface_distance_mean_m)} | "
+                f"{_pct(r.completeness_wall)} / {_pct(r.completeness_roof)} / "
                 f"{_pct(r.completeness)} |"
             )
     return "\n".join(rows)
@@ -197,6 +199,11 @@ def summary(results: dict[str, dict[str, ReconstructionReport]]) -> None:
             f"\n{site}: archcapture uses {100 * ratio:.0f} % of the uniform plan's photos (goal <= 60 %); "
             f"completeness {_pct(a.completeness)} vs {_pct(u.completeness)} (goal >=)"
         )
+        if a.surface_distance_mean_m and n.surface_distance_mean_m:
+            print(
+                f"{site}: surface-to-points mean nadir / archcapture = "
+                f"{n.surface_distance_mean_m / a.surface_distance_mean_m:.1f}x"
+            )
         if a.accuracy_mean_m and n.accuracy_mean_m:
             print(
                 f"{site}: accuracy mean nadir / archcapture = "

@@ -30,7 +30,8 @@ def summary_lines(report: ReconstructionReport) -> list[str]:
         f"RMS {_cm(report.accuracy_rms_m)}, "
         f"p95 {_cm(report.accuracy_p95_m)}, median {_cm(report.accuracy_median_m)}",
         f"  completeness within {report.completeness_tolerance_m:g} m: {_pct(report.completeness)} "
-        f"(wall {_pct(report.completeness_wall)}, roof {_pct(report.completeness_roof)})",
+        f"(wall {_pct(report.completeness_wall)}, roof {_pct(report.completeness_roof)}); "
+        f"surface to nearest point: mean {_cm(report.surface_distance_mean_m)}",
     ]
     lines += [f"    {lv.name}: wall {_pct(lv.wall)}, roof {_pct(lv.roof)}" for lv in report.levels]
     return lines

@@ -9,7 +9,10 @@
   scene; mean, RMS and 95th percentile, plus robust figures (the median, and the RMS over points
   seen in at least 3 photos), because a few two-view points far off drive the RMS.
 * **completeness**: the share of wall and roof samples (every 0.25 m, see ``reconstruction.truth``)
-  with a reconstructed point within ``COMPLETENESS_TOLERANCE_M``, per level and overall.
+  with a reconstructed point within ``COMPLETENESS_TOLERANCE_M``, per level and overall; and
+  the mean distance from the samples to the nearest reconstructed point (the other side of the
+  Hausdorff distance: what is *missing* counts here, which point accuracy alone never shows;
+  a sample farther than ``SURFACE_DISTANCE_CAP_M`` counts as that far).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from reconstruction.truth import GroundTruth
 __all__ = [
     "ACCURACY_MARGIN_M",
     "COMPLETENESS_TOLERANCE_M",
+    "SURFACE_DISTANCE_CAP_M",
     "Accuracy",
     "Completeness",
     "accuracy",
@@ -40,6 +44,7 @@ FloatArray = npt.NDArray[np.float64]
 COMPLETENESS_TOLERANCE_M = 0.2  # the issue's tolerance: a sample is reached by a point this close
 ACCURACY_MARGIN_M = 1.0  # points this far outside the building's box are not the building's
 MIN_TRACK_ROBUST = 3
+SURFACE_DISTANCE_CAP_M = 5.0  # a surface with no point near it counts this far, so one gap cannot dominate
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,7 @@ class Completeness:
     roof: float
     per_level_wall: tuple[float, ...]
     per_level_roof: tuple[float, ...]
+    surface_distance_mean_m: float  # samples to the nearest point, capped at SURFACE_DISTANCE_CAP_M
 
 
 def camera_errors(models: Sequence[SfmModel], truth_positions: dict[str, FloatArray]) -> FloatArray:
@@ -123,10 +129,11 @@ def completeness(
     samples = truth.samples
     points, _ = _aligned_points(models)
     if len(points):
-        distance, _ = cKDTree(points).query(samples.points, distance_upper_bound=tolerance_m)
-        reached = np.isfinite(distance)
+        distance, _ = cKDTree(points).query(samples.points, distance_upper_bound=SURFACE_DISTANCE_CAP_M)
+        distance = np.minimum(distance, SURFACE_DISTANCE_CAP_M)
     else:
-        reached = np.zeros(len(samples.points), bool)
+        distance = np.full(len(samples.points), SURFACE_DISTANCE_CAP_M)
+    reached = distance <= tolerance_m
     wall, roof = ~samples.is_roof, samples.is_roof
     levels = range(len(truth.level_names))
     return Completeness(
@@ -135,4 +142,5 @@ def completeness(
         roof=_share(roof, reached),
         per_level_wall=tuple(_share(wall & (samples.level == i), reached) for i in levels),
         per_level_roof=tuple(_share(roof & (samples.level == i), reached) for i in levels),
+        surface_distance_mean_m=float(distance.mean()) if len(distance) else float("nan"),
     )

@@ -157,6 +157,7 @@ def reconstruct_poses(
         completeness_wall=_none_if_nan(comp.wall),
         completeness_roof=_none_if_nan(comp.roof),
         completeness_tolerance_m=COMPLETENESS_TOLERANCE_M,
+        surface_distance_mean_m=_none_if_nan(comp.surface_distance_mean_m),
         sample_spacing_m=SAMPLE_SPACING_M,
         levels=[
             LevelCompleteness(name=name, wall=_none_if_nan(wall), roof=_none_if_nan(roof))

@@ -39,9 +39,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-BUILDING_PX_PER_M = (
-    50.0  # texels per metre on the building and obstacles (half the photos' at 8 m: GL magnifies)
-)
+BUILDING_PX_PER_M = 100.0  # texels per metre on the building and obstacles: the photos' 1 cm pixels at 8 m
 BUILDING_TILE_M = 4.0
 GROUND_PX_PER_M = 25.0  # the ground is seen from farther and matters less
 GROUND_TILE_M = 20.0

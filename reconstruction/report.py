@@ -50,6 +50,10 @@ class ReconstructionReport(BaseModel):
     completeness_wall: float | None
     completeness_roof: float | None
     completeness_tolerance_m: float
+    surface_distance_mean_m: float | None = Field(
+        description="mean distance from the true wall and roof to the nearest point (capped at 5 m): "
+        "the missing side of the Hausdorff distance"
+    )
     sample_spacing_m: float
     levels: list[LevelCompleteness]
     times_s: dict[str, float]

@@ -55,6 +55,7 @@ class SfmSettings:
 
     first_octave: int = 0
     max_num_features: int = 4096
+    guided_matching: bool = False
     neighbours: int = SPATIAL_NEIGHBOURS
     max_distance_m: float = SPATIAL_MAX_DISTANCE_M
     threads: int = max(1, min(2, os.cpu_count() or 1))
@@ -102,6 +103,7 @@ def _match(database: Path, s: SfmSettings) -> None:
     pycolmap = _pycolmap()
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = s.threads
+    matching.guided_matching = s.guided_matching
     pairing = pycolmap.SpatialPairingOptions()
     pairing.max_num_neighbors = s.neighbours
     pairing.max_distance = s.max_distance_m

@@ -30,6 +30,7 @@ MARGIN_SHARE = 0.125  # triangles are cut to this share of a tile first, and til
 DEPTH_BIN_M = 1.0  # surfaces facing the same way this far apart get different textures
 ATLAS_MAX_PX = 8192  # one texture image at most this wide and tall (OSMesa allows 16384)
 NOISE_CELLS_PX = (64, 24, 8, 3)  # feature scales of the noise in texels, coarse to fine
+NOISE_SLOPE = 0.2  # amplitude of an octave ~ its scale ** slope: fine blobs stay strong
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ def noise_image(height_px: int, width_px: int, seed: int) -> npt.NDArray[np.uint
     total = np.zeros((height_px, width_px, 3), dtype=np.float32)
     for cell in NOISE_CELLS_PX:
         rows, cols = height_px // cell + 2, width_px // cell + 2
-        weight = np.float32((cell / NOISE_CELLS_PX[0]) ** 0.35)
+        weight = np.float32((cell / NOISE_CELLS_PX[0]) ** NOISE_SLOPE)
         for channel in range(3):
             grid = Image.fromarray(rng.standard_normal((rows, cols)).astype(np.float32), mode="F")
             up = np.asarray(grid.resize((cols * cell, rows * cell), Image.Resampling.BICUBIC))

@@ -24,7 +24,14 @@ import trimesh
 from missions.errors import SiteError
 from missions.site import SitePart, read_site
 
-__all__ = ["GROUND_MARGIN_M", "SAMPLE_SPACING_M", "GroundTruth", "SurfaceSamples", "concatenate", "load_truth"]
+__all__ = [
+    "GROUND_MARGIN_M",
+    "SAMPLE_SPACING_M",
+    "GroundTruth",
+    "SurfaceSamples",
+    "concatenate",
+    "load_truth",
+]
 
 FloatArray = npt.NDArray[np.float64]
 

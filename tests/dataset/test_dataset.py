@@ -221,3 +221,15 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(flown: FlownRun, tmp_p
     _one_line_exit_2(run_dataset(flown.run_dir, card, "-o", out), "not an empty folder")
     assert [p.name for p in out.iterdir()] == ["keep.txt"] and (out / "keep.txt").read_text() == "mine"
     shutil.rmtree(out)
+
+
+def test_the_reconstruction_check_reads_the_flown_poses(flown: FlownRun) -> None:
+    """``archcapture reconstruct --run`` renders where the photos were taken: at the geotags."""
+    from reconstruction.pipeline import run_poses
+
+    records = _records(flown)
+    poses = run_poses(flown.run_dir)
+    assert [p.name for p in poses] == [f"{Path(str(r['file_name'])).stem}.jpg" for r in records]
+    for pose, r in zip(poses, records, strict=True):
+        assert np.allclose(pose.position, [float(r["x_m"]), float(r["y_m"]), float(r["z_m"])])
+        assert (pose.heading_deg, pose.pitch_deg) == (r["camera_yaw_deg"], r["camera_pitch_deg"])
