@@ -265,12 +265,11 @@ class Simulator:
 
     def _send_capture(self, cap: Capture) -> None:
         """CAMERA_TRIGGER + CAMERA_IMAGE_CAPTURED from the autopilot, or from camera component 100."""
-        v = self.vehicle
         utc_us = self.unix0_us + int(cap.t_s * 1e6)
-        lat, lon = cap.lat_deg, cap.lon_deg
-        if v.gps_noise_m > 0:
-            n, e = v.proj.project(lat, lon)
-            lat, lon = v.proj.reproject(n + v.rng.gauss(0, v.gps_noise_m), e + v.rng.gauss(0, v.gps_noise_m))
+        reported = math.isfinite(cap.reported_lat_deg) and math.isfinite(cap.reported_lon_deg)
+        lat, lon = (cap.reported_lat_deg, cap.reported_lon_deg) if reported else (cap.lat_deg, cap.lon_deg)
+        alt_amsl = cap.reported_alt_amsl_m if math.isfinite(cap.reported_alt_amsl_m) else cap.alt_amsl_m
+        rel_alt = cap.reported_rel_alt_m if math.isfinite(cap.reported_rel_alt_m) else cap.rel_alt_m
         fields = dict(
             index=cap.index,
             file=cap.file_name,
@@ -286,6 +285,7 @@ class Simulator:
             camera_yaw=cap.camera_yaw_deg,
             reported_lat=lat,
             reported_lon=lon,
+            reported_rel_alt=rel_alt,
             source=cap.source,
         )
         self.truth.write(cap.t_s, utc_us / 1e6, "capture_missed" if cap.missed else "capture", **fields)
@@ -298,13 +298,14 @@ class Simulator:
             0 if mavlink_camera else 1,
             int(round(lat * 1e7)),
             int(round(lon * 1e7)),
-            int(cap.alt_amsl_m * 1000),
-            int(cap.rel_alt_m * 1000),
+            int(alt_amsl * 1000),
+            int(rel_alt * 1000),
             list(cap.q),
             cap.index,
             0 if cap.missed else 1,
             cap.file_name.encode() if mavlink_camera else b"",
         )
+        self.commands.captures[cap.index] = (image, CAMERA_COMPID if mavlink_camera else AUTOPILOT_COMPID)
         if mavlink_camera:
             self._broadcast(image, CAMERA_COMPID)
         else:

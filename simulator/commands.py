@@ -123,6 +123,8 @@ class CommandHandler:
     upload_start_window_s: float = UPLOAD_START_WINDOW_S
     send_message: Callable[[mavlink.MAVLink_message, int], None] = field(default=lambda m, c: None)
     on_set_current: Callable[[int], None] = field(default=lambda seq: None)
+    # Every CAMERA_IMAGE_CAPTURED sent, by image index, with its sender component (for re-requests).
+    captures: dict[int, tuple[mavlink.MAVLink_message, int]] = field(default_factory=dict)
 
     def execute(self, cmd: Command) -> list[int]:
         """Handle one command for component ``cmd.target_component``."""
@@ -320,6 +322,8 @@ class CommandHandler:
     # -- messages -------------------------------------------------------------------------------
     def _request_message(self, cmd: Command) -> list[int]:
         msg_id = int(cmd.p[0]) if _fin(cmd.p[0]) else -1
+        if msg_id == mavlink.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED:
+            return self._resend_capture(int(cmd.p[1]) if _fin(cmd.p[1]) else -1)
         name = REQUESTABLE.get(msg_id)
         if name is None:
             return [DENIED]
@@ -327,6 +331,16 @@ class CommandHandler:
         if msg is None:
             return [DENIED]
         self.send_message(msg, AUTOPILOT_COMPID)
+        return [ACCEPTED]
+
+    def _resend_capture(self, index: int) -> list[int]:
+        """REQUEST_MESSAGE(CAMERA_IMAGE_CAPTURED, index): the image's record again (MAVLink camera
+        protocol: a client that missed a capture asks for it by index); DENIED for an unknown index."""
+        recorded = self.captures.get(index)
+        if recorded is None:
+            return [DENIED]
+        msg, compid = recorded
+        self.send_message(msg, compid)
         return [ACCEPTED]
 
     def _set_message_interval(self, cmd: Command) -> list[int]:
@@ -399,6 +413,8 @@ class CommandHandler:
             msg_id = {521: 259, 522: 260, 527: 262, 525: 261, 530: -1}.get(c)
             if c == 512:
                 msg_id = int(cmd.p[0]) if _fin(cmd.p[0]) else -1
+                if msg_id == mavlink.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED:
+                    return self._resend_capture(int(cmd.p[1]) if _fin(cmd.p[1]) else -1)
             if msg_id == -1 and c == 530:
                 return [ACCEPTED]
             msg = self.camera_message(msg_id or -1)

@@ -45,6 +45,11 @@ class Capture:
     file_name: str
     missed: bool = False
     source: str = ""
+    # What the estimator reported at the shot (the GNSS drift included); NaN = the truth.
+    reported_lat_deg: float = float("nan")
+    reported_lon_deg: float = float("nan")
+    reported_alt_amsl_m: float = float("nan")
+    reported_rel_alt_m: float = float("nan")
 
 
 @dataclass(frozen=True)

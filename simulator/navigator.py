@@ -3,12 +3,19 @@
 Walks the stored items from the current one: DO items run at once and are marked reached; NAV
 items fly to their position and count as reached when inside the acceptance radius (param2, else
 NAV_ACC_RAD), within NAV_MC_ALT_RAD vertically and, if param4 gives a yaw, within MIS_YAW_ERR of it;
-only then does the hold time (param1) start. Starting on the ground inserts a take-off to the first
+only then does the hold time (param1) start, the heading kept where it was accepted (so a photo after
+the hold may be up to MIS_YAW_ERR off the planned yaw, as PX4 SITL's were). MISSION_ITEM_REACHED goes
+out when an item is *done* (after its hold): the DO items after it finish in the same navigator cycle,
+so PX4 reports the IMAGE_START_CAPTURE after a photo waypoint, never the waypoint (run 3). A waypoint
+passed outside a small acceptance radius is never reached again: PX4's PositionSmoothing steers to a
+point 5 m ahead on the previous->target line and the vehicle creeps away at a fraction of a metre per
+second until someone intervenes (run 3, "runaway"). Starting on the ground inserts a take-off to the first
 waypoint's altitude ("Climb to 20.0 meters above home"). Resuming (a start at an item > 0) replays the
 cached gimbal state at once and the camera trigger on reaching the first waypoint, so the current
 item's photo is taken twice; restarting on the ground with camera triggering active goes back to the
 previous position item, both as the capture shows. A finished mission loiters in Mission mode
-("Mission finished, loitering"); the next start begins at item 0.
+("Mission finished, loitering"), or, ended by NAV_LAND, stays in Mission mode disarmed ("Mission
+finished, landed"); the next start (or arming in Mission mode) begins at item 0.
 """
 
 from __future__ import annotations
@@ -28,6 +35,9 @@ __all__ = ["CAMERA_COMMANDS", "MissionRunner"]
 CAMERA_COMMANDS = {2000, 203, 206, 214, 2003}
 GIMBAL_COMMANDS = {1000, 1001, 205}
 MAX_ITEMS_PER_TICK = 64
+RUNAWAY_LOOKAHEAD_M = 5.0  # PositionSmoothing's "turning" branch aims this far ahead on the line
+RUNAWAY_SPEED_M_S = 0.35  # the creep seen in PX4's log (0.2-0.5 m/s)
+MIN_LEG_FOR_RUNAWAY_M = 1.0  # legs shorter than this have no usable line direction
 
 
 def _finite(value: float) -> bool:
@@ -47,6 +57,9 @@ class MissionRunner:
         self.replay_camera = False
         self.jumps: dict[int, int] = {}
         self.finish_point: tuple[float, float, float, float] | None = None
+        self.leg_from: tuple[float, float] = (0.0, 0.0)
+        self.runaway = False
+        self.hold_yaw: float | None = None
 
     # -- activation -----------------------------------------------------------------------------
     def activate(self, v: Vehicle) -> None:
@@ -95,7 +108,10 @@ class MissionRunner:
             self.phase = "start"
 
     def landed(self, v: Vehicle) -> None:
-        """Touchdown during a mission (NAV_LAND): the mission is complete."""
+        """Touchdown during a mission (NAV_LAND): the mission is complete (PX4 stays in Mission mode)."""
+        if not self.store.finished:
+            v.events.text(SEV_INFO, "Mission finished, landed")
+            v.events.truth("mission_finished")
         self.store.finished = True
         self.phase = "done"
 
@@ -157,7 +173,8 @@ class MissionRunner:
                     self.phase = "start"
                     first = store.items[store.current] if store.current < len(store.items) else None
                     if first is not None and first.command == 22:
-                        v.item_reached(store.current, True)
+                        v.arrived(store.current)
+                        v.item_reached(store.current)
                         self._advance()
                     continue
                 return Setpoint(
@@ -168,18 +185,21 @@ class MissionRunner:
             item = store.items[store.current]
             if item.command not in NAV_COMMANDS:
                 self._do(v, item)
-                v.item_reached(item.seq, False)
+                v.item_reached(item.seq)
                 if item.command == 177:
                     continue
                 self._advance()
                 continue
             if item.command == 20:
-                v.item_reached(item.seq, True)
+                v.arrived(item.seq)
+                v.item_reached(item.seq)
                 self._advance()
                 v.set_mode(FlightMode.RTL, reason="mission RTL item")
                 return None
             if self.phase == "start":
                 self.target = self._target_of(v, item)
+                self.leg_from = (v.n, v.e)
+                self.runaway = False
                 self.phase = "approach"
             assert self.target is not None
             n, e, d, yaw = self.target
@@ -188,11 +208,12 @@ class MissionRunner:
             sp = Setpoint(n, e, d, yaw, v.cruise, p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"])
             if self.phase == "approach":
                 if not self._reached(v, item, sp):
-                    return sp
+                    return self._creep(v, item, sp)
                 if item.command == 21:
                     self.phase = "landing"
                     return Setpoint(n, e, 0.0, v.yaw_deg, v.cruise, land=True)
-                v.item_reached(item.seq, True)
+                v.arrived(item.seq)
+                self.hold_yaw = v.yaw_deg if yaw is not None else None
                 if self.replay_camera:
                     self.replay_camera = False
                     v.shoot("resume replay")
@@ -203,26 +224,53 @@ class MissionRunner:
                     self.hold_left = max(0.0, item.param1) if _finite(item.param1) else 0.0
                 else:
                     self.hold_left = 0.0
-                sp.yaw_deg = yaw if yaw is not None else v.yaw_deg
             if self.phase == "hold":
+                # The heading stays where it was accepted (within MIS_YAW_ERR of the plan).
+                sp.yaw_deg = self.hold_yaw if self.hold_yaw is not None else v.yaw_deg
                 self.hold_left -= dt_left
                 dt_left = 0.0
                 if self.hold_left > 0 or not item.autocontinue:
-                    sp.yaw_deg = sp.yaw_deg if sp.yaw_deg is not None else v.yaw_deg
                     return sp
+                v.item_reached(item.seq)
                 self._advance()
                 continue
         return None
+
+    def _creep(self, v: Vehicle, item: MissionItem, sp: Setpoint) -> Setpoint:
+        """The approach setpoint; once past the target outside its radius, PX4's runaway creep."""
+        from simulator.vehicle import Setpoint
+
+        if item.command != 16:
+            return sp
+        fn, fe = self.leg_from
+        leg_n, leg_e = sp.north - fn, sp.east - fe
+        length = math.hypot(leg_n, leg_e)
+        if length < MIN_LEG_FOR_RUNAWAY_M:
+            return sp
+        un, ue = leg_n / length, leg_e / length
+        along = (v.n - fn) * un + (v.e - fe) * ue
+        distance = math.hypot(sp.north - v.n, sp.east - v.e)
+        if not self.runaway and along > length and distance > self._radius(v, item):
+            self.runaway = True
+            v.truth("runaway", seq=item.seq, distance_m=distance)
+        if not self.runaway:
+            return sp
+        ahead = along + RUNAWAY_LOOKAHEAD_M
+        north, east = fn + un * ahead, fe + ue * ahead
+        return Setpoint(north, east, sp.down, sp.yaw_deg, RUNAWAY_SPEED_M_S, sp.speed_up, sp.speed_down)
+
+    @staticmethod
+    def _radius(v: Vehicle, item: MissionItem) -> float:
+        """The item's acceptance radius: param2 of a NAV_WAYPOINT, else NAV_ACC_RAD."""
+        if item.command == 16 and _finite(item.param2) and item.param2 > 0:
+            return float(item.param2)
+        return float(v.params["NAV_ACC_RAD"])
 
     def _reached(self, v: Vehicle, item: MissionItem, sp: Setpoint) -> bool:
         p = v.params
         if item.command == 93:
             return True
-        radius = (
-            item.param2
-            if item.command == 16 and _finite(item.param2) and item.param2 > 0
-            else p["NAV_ACC_RAD"]
-        )
+        radius = self._radius(v, item)
         if item.command == 21:
             return math.hypot(sp.north - v.n, sp.east - v.e) <= radius
         if math.hypot(sp.north - v.n, sp.east - v.e) > radius:

@@ -18,6 +18,7 @@ import random
 from dataclasses import dataclass
 
 from simulator.battery import Battery, ChargeState
+from simulator.disturbances import GnssDrift, Gusts
 from simulator.events import SEV_CRITICAL, SEV_EMERGENCY, SEV_INFO, Capture, EventQueue
 from simulator.geo import LocalProjection
 from simulator.gimbal_camera import Camera, Gimbal, euler_to_quaternion
@@ -37,7 +38,8 @@ LAND_SLOW_ALT = 10.0
 TAKEOFF_DETECT_ALT = 1.0
 SPOOLUP_S = 1.8  # armed on the ground before lifting off ("Takeoff detected" 1.8 s after arming)
 AUTO_ACC_FRACTION = 2.0 / 3  # jerk-limited auto trajectories average ~2/3 of MPC_ACC_HOR (15 m legs ~6-7 s)
-WIND_RESIDUAL = 0.1  # fraction of the wind speed the controller does not reject at once
+WIND_RESIDUAL = 0.1  # fraction of the mean wind the controller does not reject at once
+GUST_RESIDUAL = 0.3  # gusts are rejected less well than the steady wind
 
 
 @dataclass
@@ -89,8 +91,15 @@ class Vehicle:
         self.gps_noise_m = gps_noise_m
         self.wind_ne = wind_ne
         self.rng = random.Random(seed)
+        self.drift = GnssDrift(gps_noise_m, self.rng)
+        self.gusts = Gusts(wind_ne, self.rng)
+        self.gust_ne = (0.0, 0.0)
         self.t = 0.0
-        self.n = self.e = self.d = 0.0
+        # (n, e) is where the estimator (EKF) puts the vehicle, what PX4 navigates and reports;
+        # (tn, te) is where it truly is: the estimate minus the GNSS drift.
+        self.tn = self.te = 0.0
+        self.n, self.e = self.drift.value[0], self.drift.value[1]
+        self.d = 0.0
         self.vn = self.ve = self.vd = 0.0
         self.an = self.ae = self.ad = 0.0
         self.yaw_deg = 0.0
@@ -135,15 +144,21 @@ class Vehicle:
 
     def latlon(self) -> tuple[float, float]:
         """True latitude/longitude in degrees."""
-        return self.proj.reproject(self.n, self.e)
+        return self.proj.reproject(self.tn, self.te)
 
     def reported_latlon(self) -> tuple[float, float]:
-        """Latitude/longitude as the estimator reports it (with optional GPS noise)."""
-        if self.gps_noise_m <= 0:
-            return self.latlon()
-        return self.proj.reproject(
-            self.n + self.rng.gauss(0, self.gps_noise_m), self.e + self.rng.gauss(0, self.gps_noise_m)
-        )
+        """Latitude/longitude as the estimator reports it (truth plus the slowly drifting GNSS error)."""
+        return self.proj.reproject(self.n, self.e)
+
+    @property
+    def reported_rel_alt(self) -> float:
+        """Height above home as reported (truth plus the vertical part of the drift)."""
+        return self.rel_alt + self.drift.value[2]
+
+    @property
+    def reported_alt_amsl(self) -> float:
+        """Altitude AMSL as reported."""
+        return self.alt_amsl + self.drift.value[2]
 
     def ned_of(self, lat: float, lon: float, alt: float, relative: bool) -> tuple[float, float, float]:
         """NED of a global position (alt above home or AMSL)."""
@@ -222,7 +237,8 @@ class Vehicle:
         self.camera.stop()
         self.events.text(SEV_INFO, reason)
         self.truth("disarm", reason=reason)
-        if self.mode != FlightMode.HOLD:
+        # PX4 stays in Mission mode after "Mission finished, landed" / "Disarmed by landing" (run 3).
+        if self.mode not in (FlightMode.HOLD, FlightMode.MISSION):
             self.set_mode(FlightMode.HOLD, reason="disarm")
 
     # -- modes ----------------------------------------------------------------------------------
@@ -316,6 +332,7 @@ class Vehicle:
         """One camera shot now: the true pose goes to the truth log, the estimate to MAVLink."""
         index = self.camera.next_index()
         lat, lon = self.latlon()
+        reported_lat, reported_lon = self.reported_latlon()
         missed = self.camera.should_miss(index)
         cam_yaw = self.gimbal.absolute_yaw_deg(self.yaw_deg)
         q = euler_to_quaternion(0.0, math.radians(self.gimbal.pitch_deg), math.radians(cam_yaw))
@@ -334,17 +351,23 @@ class Vehicle:
                 gimbal_yaw_deg=self.gimbal.yaw_deg,
                 camera_yaw_deg=cam_yaw,
                 q=(q[0], q[1], q[2], q[3]),
-                file_name=f"IMG_{index:05d}.jpg",
+                file_name=f"IMG_{index + 1:04d}.JPG",
                 missed=missed,
                 source=source,
+                reported_lat_deg=reported_lat,
+                reported_lon_deg=reported_lon,
+                reported_alt_amsl_m=self.reported_alt_amsl,
+                reported_rel_alt_m=self.reported_rel_alt,
             )
         )
 
-    def item_reached(self, seq: int, nav: bool) -> None:
-        """MISSION_ITEM_REACHED bookkeeping (the telemetry sends the latest value)."""
+    def item_reached(self, seq: int) -> None:
+        """MISSION_ITEM_REACHED bookkeeping: the item is done (the telemetry sends the latest value)."""
         self.seq_reached = seq
-        if nav:
-            self.truth("waypoint_reached", seq=seq)
+
+    def arrived(self, seq: int) -> None:
+        """A position item's position (and heading) was accepted: the truth log's record."""
+        self.truth("waypoint_reached", seq=seq)
 
     # -- simulation -----------------------------------------------------------------------------
     def step(self, dt: float) -> None:
@@ -356,6 +379,8 @@ class Vehicle:
 
     def _substep(self, dt: float) -> None:
         self.t += dt
+        self.drift.step(dt)
+        self.gust_ne = self.gusts.step(dt)
         swapped = self.battery.step(dt, self.armed, self.landed)
         if swapped:
             self.events.truth("battery_swap", sih=self.battery.sih)
@@ -363,6 +388,7 @@ class Vehicle:
         self.sp = self._setpoint(dt)
         n0, e0 = self.n, self.e
         self._integrate(dt)
+        self.n, self.e = self.tn + self.drift.value[0], self.te + self.drift.value[1]
         moved = math.hypot(self.n - n0, self.e - e0)
         self.odometer_m += moved
         self.gimbal.step(dt, (self.n, self.e, self.d), self.yaw_deg)
@@ -462,10 +488,12 @@ class Vehicle:
         self.ve += dve
         self.vd += dvd
         # Wind: the part the velocity loop does not reject pushes the vehicle off its track; the
-        # position loop then leans into it, leaving a small steady offset as on a real multicopter.
-        gust = WIND_RESIDUAL * (1.0 + 0.3 * math.sin(0.7 * self.t)) if self.wind_ne != (0.0, 0.0) else 0.0
-        self.n += (self.vn + self.wind_ne[0] * gust) * dt
-        self.e += (self.ve + self.wind_ne[1] * gust) * dt
+        # position loop then leans into it, leaving a small steady offset as on a real multicopter,
+        # and gusts shake it about that offset.
+        push_n = WIND_RESIDUAL * self.wind_ne[0] + GUST_RESIDUAL * self.gust_ne[0]
+        push_e = WIND_RESIDUAL * self.wind_ne[1] + GUST_RESIDUAL * self.gust_ne[1]
+        self.tn += (self.vn + push_n) * dt
+        self.te += (self.ve + push_e) * dt
         self.d += self.vd * dt
         if self.d > 0.0:
             self.d = 0.0
@@ -475,8 +503,8 @@ class Vehicle:
     def _fall(self, dt: float) -> None:
         """Motors off in the air (a forced disarm, a kill): a ballistic fall until the ground."""
         self.vd = min(self.vd + GRAVITY * dt, 30.0)
-        self.n += self.vn * dt
-        self.e += self.ve * dt
+        self.tn += self.vn * dt
+        self.te += self.ve * dt
         self.d += self.vd * dt
         if self.d >= 0.0:
             self.d = 0.0

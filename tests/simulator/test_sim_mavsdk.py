@@ -301,7 +301,7 @@ def test_mavlink_camera_component_reports_captures_from_component_100() -> None:
                 await arm_and_start(c)
                 await c.wait_for(lambda: len(c.captures) == 1, 30, "one capture")
                 cap = c.captures[0]
-                assert cap["_compid"] == 100 and cap["file_url"] == "IMG_00000.jpg"
+                assert cap["_compid"] == 100 and cap["file_url"] == "IMG_0001.JPG"
                 assert await c.system.has_camera()
                 assert sim.state()["captures"] == 1
 

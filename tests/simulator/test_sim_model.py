@@ -94,6 +94,10 @@ def truths(events: list[object], name: str) -> list[Truth]:
     return [e for e in events if isinstance(e, Truth) and e.event == name]
 
 
+def table_value(v: Vehicle, name: str) -> float:
+    return float(v.params[name])
+
+
 def start_mission(v: Vehicle, items: list[MissionItem]) -> None:
     v.store.replace(0, renumber(items))
     v.set_mode(FlightMode.MISSION)
@@ -338,7 +342,93 @@ def test_nav_land_item_lands_and_disarms_two_seconds_after_touchdown() -> None:
     assert math.hypot(*v.proj.project(landed.fields["lat"], landed.fields["lon"])) == pytest.approx(
         10, abs=1.0
     )
-    assert v.mode == FlightMode.HOLD
+    assert "Mission finished, landed" in texts(log)
+    assert v.mode == FlightMode.MISSION  # PX4 stays in Mission mode, disarmed (run 3)
+
+
+def test_arming_again_in_mission_mode_flies_the_old_mission_again() -> None:
+    """The phantom-flight trap of run 3: a vehicle left in Mission mode takes off on the mission it
+    still holds as soon as it is armed, whatever the client believes."""
+    v, events = make_vehicle()
+    land = MissionItem(0, 6, 21, 0, 1, 0, 0, 0, NAN, 0, 0, 0.0)
+    start_mission(v, [wp(0, 0, 0, 5), wp(0, 10, 0, 5), land])
+    run(v, 200, until=lambda: not v.armed)
+    events.drain()
+    v.arm()
+    run(v, 30, until=lambda: v.rel_alt > 2.0)
+    assert v.rel_alt > 2.0 and "Executing Mission" in texts(events.drain())
+
+
+def test_reached_names_the_capture_item_after_the_hold_never_the_photo_waypoint() -> None:
+    """PX4 reports MISSION_ITEM_REACHED for the IMAGE_START_CAPTURE after the waypoint's hold (3, 5, 7...)."""
+    v, events = make_vehicle()
+    start_mission(
+        v,
+        [
+            wp(0, 0, 0, 10),
+            wp(0, 10, 0, 10, hold=2.0),
+            cmd(0, 2000, 0, 0, 1),
+            wp(0, 20, 0, 10, hold=2.0),
+            cmd(0, 2000, 0, 0, 1),
+            wp(0, 30, 0, 10),
+        ],
+    )
+    seen: list[tuple[float, int]] = []
+    while not v.store.finished and v.t < 300:
+        v.step(0.1)
+        if not seen or seen[-1][1] != v.seq_reached:
+            seen.append((v.t, v.seq_reached))
+    reported = [seq for _, seq in seen]
+    assert 2 in reported and 4 in reported
+    assert 1 not in reported and 3 not in reported  # the photo waypoints themselves never show
+    arrived = {r.fields["seq"]: r.t for r in truths(events.drain(), "waypoint_reached")}
+    assert next(t for t, seq in seen if seq == 2) >= arrived[1] + 2.0 - 0.1
+
+
+@pytest.mark.parametrize(("radius_m", "runs_away"), [(0.3, True), (2.0, False)])
+def test_a_waypoint_passed_outside_a_small_radius_is_never_reached_and_the_vehicle_creeps_away(
+    radius_m: float, runs_away: bool
+) -> None:
+    """Run 3: with a 0.5 m radius PX4 overshot, then crept on along the previous->target line."""
+    table = ParamTable()
+    events = EventQueue()
+    v = Vehicle(
+        params=table,
+        battery=Battery(table),
+        store=MissionStore(),
+        events=events,
+        home=HOME,
+        ready_s=0.0,
+        wind_ne=(5.0, 0.0),
+        seed=1,
+    )
+    start_mission(v, [wp(0, 0, 0, 10), wp(0, 20, 0, 10, radius=radius_m), wp(0, 20, 20, 10)])
+    run(v, 240, until=lambda: v.store.current >= 2)
+    if runs_away:
+        assert v.store.current == 1  # never reached
+        assert truths(events.drain(), "runaway")
+        assert v.n > 40.0 and abs(v.e) < 3.0  # crept far beyond the target, along the line
+    else:
+        assert v.store.current == 2 and not truths(events.drain(), "runaway")
+
+
+def test_a_heading_accepted_within_mis_yaw_err_is_kept_for_the_photo() -> None:
+    """PX4 starts the hold once the heading is within MIS_YAW_ERR and photographs after it: the
+    photo may be that far off (PX4 SITL's were 10-12 deg off), no further."""
+    v, events = make_vehicle(MPC_YAWRAUTO_MAX=8.0)
+    start_mission(
+        v,
+        [
+            wp(0, 0, 0, 10),
+            wp(0, 6, 0, 10, hold=2.0, yaw=120.0, radius=2.0),
+            cmd(0, 2000, 0, 0, 1),
+            wp(0, 12, 0, 10),
+        ],
+    )
+    run(v, 300, until=lambda: v.store.current >= 3)
+    shot = next(e for e in events.drain() if isinstance(e, Capture))
+    error = abs((shot.yaw_deg - 120.0 + 180.0) % 360.0 - 180.0)
+    assert 3.0 < error <= table_value(v, "MIS_YAW_ERR") + 0.5
 
 
 def test_rtl_climbs_to_return_altitude_flies_home_lands_and_disarms() -> None:
@@ -406,7 +496,9 @@ def test_wind_pushes_the_vehicle_but_the_mission_still_completes() -> None:
     assert v.store.finished
 
 
-def test_gps_noise_changes_reports_not_the_truth() -> None:
+def test_gps_noise_is_a_slow_drift_of_about_its_size_not_white_noise() -> None:
+    """Real EKF position error wanders by a metre or two over tens of seconds; consecutive reports
+    agree closely (white noise per sample made neighbours disagree by metres)."""
     table = ParamTable()
     v = Vehicle(
         params=table,
@@ -419,12 +511,47 @@ def test_gps_noise_changes_reports_not_the_truth() -> None:
         seed=7,
     )
     errors = []
-    for _ in range(400):
-        lat, lon = v.reported_latlon()
-        errors.append(math.hypot(*v.proj.project(lat, lon)))
-    assert v.latlon() == pytest.approx(HOME[:2])
-    rms = math.sqrt(sum(e * e for e in errors) / len(errors))
-    assert rms == pytest.approx(2.0 * math.sqrt(2), rel=0.2)
+    for _ in range(3000):
+        v.step(2.0)
+        errors.append(math.hypot(*v.proj.project(*v.reported_latlon())))
+    jumps = []
+    previous = v.proj.project(*v.reported_latlon())
+    for _ in range(1000):
+        v.step(0.1)
+        now = v.proj.project(*v.reported_latlon())
+        jumps.append(math.hypot(now[0] - previous[0], now[1] - previous[1]))
+        previous = now
+    assert v.latlon() == pytest.approx(HOME[:2])  # the vehicle itself never moved
+    rms = math.sqrt(sum(x * x for x in errors) / len(errors))
+    assert 1.2 < rms < 2.8
+    # 0.1 s apart (a 10 Hz position stream): centimetres, where white noise of 2 m jumps by metres
+    assert max(jumps) < 0.6 and sorted(jumps)[len(jumps) // 2] < 0.2
+
+
+def test_the_vehicle_flies_its_estimate_so_the_truth_carries_the_drift() -> None:
+    """PX4 navigates on the EKF's estimate: the reported capture position sits on the waypoint,
+    the true one is off by the GNSS drift (the truth log says where the photo really was)."""
+    table = ParamTable()
+    events = EventQueue()
+    v = Vehicle(
+        params=table,
+        battery=Battery(table),
+        store=MissionStore(),
+        events=events,
+        home=HOME,
+        ready_s=0.0,
+        gps_noise_m=2.0,
+        seed=3,
+    )
+    start_mission(
+        v, [wp(0, 0, 0, 10), wp(0, 20, 0, 10, hold=2.0, radius=0.5), cmd(0, 2000, 0, 0, 1), wp(0, 20, 20, 10)]
+    )
+    run(v, 300, until=lambda: v.store.current >= 3)
+    shot = next(e for e in events.drain() if isinstance(e, Capture))
+    reported = v.proj.project(shot.reported_lat_deg, shot.reported_lon_deg)
+    true = v.proj.project(shot.lat_deg, shot.lon_deg)
+    assert math.hypot(reported[0] - 20, reported[1]) < 1.5
+    assert math.hypot(true[0] - reported[0], true[1] - reported[1]) > 0.05
 
 
 # -- mission protocol in process -------------------------------------------------------------------------
