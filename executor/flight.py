@@ -10,9 +10,17 @@
 
 Each phase has ``on_enter`` / ``on_tick`` / ``on_exit``; :func:`select_phase` is the one function
 that picks the next phase, from a telemetry snapshot and the operator's command, and it selects
-nothing while the link is down (the autopilot's own failsafe acts meanwhile). Photos are mapped
-to survey ids through the mission item that was last reached when the capture arrived; a second
-capture of a pose (PX4 re-triggers the current photo on resume) is refused by the journal. The
+nothing while the link is down (the autopilot's own failsafe acts meanwhile). A start counts only on
+fresh evidence (a heartbeat after the command, armed, in MISSION mode, and a mode change, the
+vehicle in the air or MISSION_CURRENT active): PX4 stays in MISSION mode after landing, so a stale
+heartbeat proves nothing. A flight is over only once the vehicle left the ground *in this flight*
+and is down and disarmed again. Photos are mapped to survey ids by the mission sequence PX4 reports
+(REACHED names the IMAGE_START_CAPTURE item after the hold) checked in 3-D and by view
+(:mod:`executor.attribution`); a second capture of a pose (PX4 re-triggers the current photo on
+resume) is refused by the journal; a photo missed or off its view is retaken at once, while the
+vehicle is still there. A mission that stops advancing (PX4's runaway past a waypoint) is detected
+(:mod:`executor.watchdog`) and the vehicle paused and flown the safe way home; so is any failure
+while it is in the air: no flight ends with the vehicle armed and nobody watching it. The
 resume point is kept so a pause, a failsafe or a battery swap continues at the first photo not
 taken "to not lose images", by uploading the remainder (PX4 resets the mission on disarm and
 sets the gimbal neutral in HOLD, so the remainder re-sends CONFIGURE and PITCHYAW).
@@ -30,9 +38,8 @@ from enum import StrEnum
 from pathlib import PurePosixPath
 from typing import Literal
 
-import numpy as np
-
 from executor.abort import gimbal_state_before, remainder_items, safe_home_items
+from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo, photo_slots
 from executor.control import Hub
 from executor.geotags import (
     Geotag,
@@ -47,14 +54,16 @@ from executor.journal import Journal
 from executor.link import Capture, Link, PxMode, Reached, Snapshot
 from executor.messages import Progress
 from executor.preflight import check_vehicle_limits, read_vehicle_limits, run_preflight
+from executor.timing import leg_time_s, remaining_time_s
 from executor.upload import upload_verified
+from executor.watchdog import StallWatch
 from missions.errors import FlightError
-from missions.geodesy import LocalFrame, distance_m
+from missions.geodesy import distance_m
 from missions.mavlink_items import Command as Cmd
-from missions.mavlink_items import RawItem
+from missions.mavlink_items import RawItem, flight_items
 from missions.model import Flight, Survey
 
-__all__ = ["FlightOptions", "FlightRunner", "Inputs", "Phase", "remaining_time_s", "select_phase"]
+__all__ = ["FlightOptions", "FlightRunner", "Inputs", "Phase", "select_phase"]
 
 log = logging.getLogger("executor.flight")
 
@@ -76,8 +85,10 @@ class Phase(StrEnum):
     FAILED = "failed"
 
 
-# A capture or a vehicle this close to a waypoint is at that pose (GNSS error plus acceptance radius).
-_SAME_POSE_M = 3.0
+# A vehicle this close to a waypoint (acceptance radius plus GNSS drift) is holding at it.
+_SAME_POSE_M = 4.0
+# MISSION_CURRENT.mission_state of a running mission.
+_MISSION_ACTIVE = 3
 
 _GATES = {
     Phase.PREFLIGHT: Phase.UPLOADING,
@@ -99,6 +110,8 @@ class Inputs:
     command: str | None = None
     low_battery: bool = False
     autopilot_mode: PxMode | None = None  # a mode the autopilot chose itself (debounced)
+    left_ground: bool = True  # the vehicle was in the air during this flight
+    stalled: bool = False  # the mission stopped advancing (executor.watchdog)
 
 
 def select_phase(phase: Phase, inputs: Inputs) -> Phase:
@@ -118,10 +131,17 @@ def select_phase(phase: Phase, inputs: Inputs) -> Phase:
     if phase not in _AIRBORNE or not inputs.link_alive:
         return phase
     if not inputs.armed and not inputs.in_air:
-        return Phase.LANDED
+        # Down and disarmed ends a flight only if it left the ground in it (PX4 sits in MISSION
+        # mode, disarmed, after the previous flight: that is no flight of ours).
+        return Phase.LANDED if inputs.left_ground or phase is Phase.RETURNING else phase
     if phase is Phase.RETURNING:
         return phase
-    if inputs.command == "abort" or inputs.low_battery or inputs.autopilot_mode in (PxMode.RTL, PxMode.LAND):
+    if (
+        inputs.command == "abort"
+        or inputs.low_battery
+        or inputs.stalled
+        or inputs.autopilot_mode in (PxMode.RTL, PxMode.LAND)
+    ):
         return Phase.RETURNING
     if phase is Phase.SURVEYING and (inputs.command == "pause" or inputs.autopilot_mode is PxMode.HOLD):
         return Phase.PAUSED
@@ -135,57 +155,38 @@ class FlightOptions:
     """Tunables of a flight, with units."""
 
     camera_miss: Literal["retake", "record"] = "retake"
+    # Wall photos: the larger of this and the vehicle's MIS_YAW_ERR plus yaw_margin_deg. PX4 starts
+    # a waypoint's hold once the heading is within MIS_YAW_ERR and photographs after the hold
+    # without turning further: that is what it guarantees, and a stricter check only retakes
+    # photos that the next try gets just as wrong.
     heading_tolerance_deg: float = 10.0
+    yaw_margin_deg: float = 3.0
     # A nadir photo's heading only turns its footprint about its centre: the lawnmower's
     # overlaps absorb a large error, so such a photo is not retaken for it.
     nadir_heading_tolerance_deg: float = 45.0
     gimbal_tolerance_deg: float = 5.0
     miss_grace_s: float = 2.0
     start_attempts: int = 5
-    mode_confirm_s: float = 2.5
+    mode_confirm_s: float = 5.0
+    upload_settle_s: float = 1.0  # between an upload and arming for its start (PX4 needs ~1-2 s)
     arm_timeout_s: float = 60.0
     tick_s: float = 0.05
     failsafe_debounce_s: float = 1.0
     takeoff_tolerance_m: float = 15.0
     check_battery: bool = True
     auto_resume: bool = False  # resume by itself a flight found paused after a restart (scripted runs)
-
-
-def remaining_time_s(raw: list[RawItem], from_seq: int, snap: Snapshot, survey: Survey) -> float:
-    """Time to fly the rest of ``raw`` from the vehicle's position: legs, stops, holds, descent."""
-    drone = survey.drone
-    rest = [it for it in raw[max(from_seq, 0) :] if it.is_position]
-    if not rest:
-        return 0.0
-    frame = LocalFrame(survey.origin.latitude_deg, survey.origin.longitude_deg, survey.origin.altitude_amsl_m)
-    lat = np.array([it.x for it in rest])
-    lon = np.array([it.y for it in rest])
-    z = np.array([it.z for it in rest])
-    if snap.has_position:
-        lat = np.r_[snap.latitude_deg, lat]
-        lon = np.r_[snap.longitude_deg, lon]
-        z = np.r_[snap.relative_altitude_m if math.isfinite(snap.relative_altitude_m) else z[0], z]
-    x, y = frame.to_local(lat, lon)
-    horizontal = float(np.hypot(np.diff(x), np.diff(y)).sum())
-    stops = len(rest) * drone.cruise_speed_m_s / drone.acceleration_m_s2
-    holds = sum((it.param1 or 0.0) for it in rest if it.command == Cmd.NAV_WAYPOINT)
-    photos = sum(1 for it in raw[max(from_seq, 0) :] if it.command == Cmd.IMAGE_START_CAPTURE)
-    descent = float(z[-2] if len(z) > 1 else z[-1]) / drone.descent_speed_m_s
-    return (
-        horizontal / drone.cruise_speed_m_s
-        + stops
-        + holds
-        + photos * drone.gimbal_settle_s
-        + max(descent, 0.0)
-    )
+    immediate_retakes: int = 1  # per photo and flight: fly back to a missed pose at once
+    takeoff_timeout_s: float = 30.0  # started, but not in the air after this: start again
+    stall_growth_m: float = 5.0  # the target this much further away than it came closest: stalled
+    stall_min_s: float = 30.0  # no item progress for this long (or twice the leg's time): stalled
 
 
 @dataclass
 class _PhotoWatch:
+    """A photo whose capture item PX4 reported done: its capture is due before ``deadline``."""
+
     photo_id: str
-    waypoint_seq: int
-    reached_t: float
-    deadline: float | None = None
+    deadline: float
 
 
 @dataclass
@@ -195,6 +196,9 @@ class _Track:
     reached: set[int] = field(default_factory=set)
     last_reached: int = -1
     watches: dict[str, _PhotoWatch] = field(default_factory=dict)
+    captured: set[str] = field(default_factory=set)
+    uploaded_t: float = 0.0
+    mission_id: int = 0  # PX4's id of this upload, from the first MISSION_CURRENT after it
 
 
 class FlightRunner:
@@ -235,6 +239,23 @@ class FlightRunner:
         self._last_progress = 0.0
         self._flight_photo_ids = set(flight.photo_ids)
         self.captured_this_flight = 0
+        self._slots: list[PhotoSlot] = photo_slots(raw)
+        # The whole flight as first uploaded, and how far along it the vehicle got (as an index into
+        # flight.items): the safe way home retraces it across every remainder uploaded since.
+        drone = survey.drone
+        self._flight_raw = flight_items(
+            flight, cruise_speed_m_s=drone.cruise_speed_m_s, acceptance_radius_m=drone.acceptance_radius_m
+        )
+        self._flown_item = -1
+        self._left_ground = attach_phase is not None
+        self._started_t = 0.0
+        self._start_retries = 0
+        self._stall = StallWatch(growth_m=self.options.stall_growth_m, min_s=self.options.stall_min_s)
+        self._stalled: str | None = None
+        self._retakes: dict[str, int] = {}
+        self._retake_queue: list[str] = []
+        self._recovering: set[int] = set()
+        self._safe_home_pending = False
 
     # -- the loop ---------------------------------------------------------------------------
     async def run(self) -> str:
@@ -243,6 +264,7 @@ class FlightRunner:
         if self.attach_phase is not None:
             self._gate_done = True
             await self._track_from_current()
+            await self._recover_captures()
             if self.attach_phase is Phase.PAUSED and self.options.auto_resume:
                 self._command = "resume"
             self._expect = (
@@ -257,13 +279,39 @@ class FlightRunner:
             await self._enter(self.phase)
         self.hub.set_phase(self.phase.value)
         while self.phase is not Phase.LANDED:
-            await self._tick()
-            nxt = select_phase(self.phase, self._inputs())
-            self._command = None
-            if nxt is not self.phase:
-                await self._switch(nxt)
-            await self._idle()
+            try:
+                await self._step()
+            except FlightError as exc:
+                if not self._in_the_air():
+                    raise
+                await self._fail_in_the_air(exc)
         return self.outcome
+
+    async def _step(self) -> None:
+        await self._tick()
+        nxt = select_phase(self.phase, self._inputs())
+        self._command = None
+        if nxt is not self.phase:
+            await self._switch(nxt)
+        await self._idle()
+
+    def _in_the_air(self) -> bool:
+        snap = self.link.snapshot
+        return snap.in_air or (snap.armed and self._left_ground)
+
+    async def _fail_in_the_air(self, exc: FlightError) -> None:
+        """Something failed with the vehicle flying: never leave it so; fly the safe way home."""
+        self.journal.record_event("failed_in_air", {"phase": self.phase.value, "error": exc.message})
+        self.hub.event(
+            "warning", f"flight {self.number}: {exc.message}; the vehicle is in the air: flying it home"
+        )
+        if self.phase is Phase.RETURNING:
+            await asyncio.sleep(1.0)  # the return itself failed: try it again
+            return
+        self.outcome = "failed"
+        self._previous, self.phase = self.phase, Phase.RETURNING
+        self.hub.set_phase(self.phase.value)
+        self._safe_home_pending = True
 
     async def _idle(self) -> None:
         """Wait one tick, but handle a capture or reached item the moment it arrives (latency)."""
@@ -285,21 +333,37 @@ class FlightRunner:
             )
         except FlightError:
             return
-        current = self.raw[snap.mission_current]
-        near = (
-            snap.has_position
-            and current.is_position
-            and distance_m(snap.latitude_deg, snap.longitude_deg, current.x, current.y) < _SAME_POSE_M
-        )
-        # PX4 keeps a waypoint current while holding at it: standing there means it was reached
-        before = [
-            it.seq
-            for it in self.raw
-            if it.is_position and (it.seq < snap.mission_current or (near and it.seq == current.seq))
-        ]
-        if before:
-            self._track.last_reached = before[-1]
-            self._track.reached.update(it.seq for it in self.raw if it.is_position and it.seq <= before[-1])
+        # Everything before the current item is done (PX4 keeps a waypoint current while holding at
+        # it, and its capture item is not done until after the hold).
+        self._track.last_reached = snap.mission_current - 1
+        self._track.reached.update(range(snap.mission_current))
+        self._note_flown(snap.mission_current - 1)
+        self._track.uploaded_t = time.monotonic()
+        done = self.journal.geotagged_ids()
+        self._track.captured.update(s.photo_id for s in self._slots if s.photo_id in done)
+
+    async def _recover_captures(self) -> None:
+        """Captures taken while no executor listened are not sent again by PX4: ask for them by image
+        index (MAV_CMD_REQUEST_MESSAGE); a pose whose capture cannot be had is retaken later."""
+        try:
+            last = int(self.journal.meta("last_capture_index"))
+        except (KeyError, ValueError):
+            last = -1
+        index = last + 1
+        recovered: list[int] = []
+        while index - last <= 200 and await self.link.request_capture(index):
+            self._recovering.add(index)
+            recovered.append(index)
+            index += 1
+        if recovered:
+            self.journal.record_event("captures_requested", {"indices": recovered})
+            self.hub.event(
+                "captures_recovered",
+                f"flight {self.number}: asked the vehicle again for {len(recovered)} capture(s) taken "
+                f"while the executor was down (image index {recovered[0]}-{recovered[-1]})",
+            )
+        else:
+            self.journal.record_event("captures_requested", {"indices": [], "after": last})
 
     async def _switch(self, nxt: Phase) -> None:
         """Leave the phase, enter ``nxt``; in the air a refused pause/resume keeps the old phase."""
@@ -336,6 +400,8 @@ class FlightRunner:
             command=cmd,
             low_battery=self._low_battery,
             autopilot_mode=self._autopilot_mode,
+            left_ground=self._left_ground,
+            stalled=self._stalled is not None,
         )
 
     async def _enter(self, phase: Phase) -> None:
@@ -353,6 +419,10 @@ class FlightRunner:
 
     async def _tick(self) -> None:
         self._forward_link_events()
+        snap = self.link.snapshot
+        if snap.in_air and self.phase in (*_AIRBORNE, Phase.STARTING):
+            self._left_ground = True
+        self._note_mission_id(snap)
         if self.phase in _AIRBORNE or self.phase is Phase.STARTING:
             self._drain_events()
             self._check_watches(time.monotonic())
@@ -360,9 +430,82 @@ class FlightRunner:
             self._check_battery()
         if self.phase in (Phase.SURVEYING, Phase.PAUSED):
             self._check_autopilot_mode()
+        if self.phase is Phase.SURVEYING:
+            await self._check_takeoff()
+            self._check_stall()
+            await self._retake_now()
         if self.phase is Phase.RETURNING:
             await self._tick_returning()
         self._maybe_progress()
+
+    def _note_mission_id(self, snap: Snapshot) -> None:
+        """PX4's id of the mission now stored, from the first MISSION_CURRENT after our upload."""
+        track = self._track
+        if not track.mission_id and snap.mission_id and snap.mission_current_t > track.uploaded_t > 0:
+            track.mission_id = snap.mission_id
+
+    def _ours(self, snap: Snapshot) -> bool:
+        """Whether mission progress in ``snap`` refers to this upload (when PX4 sends a mission id)."""
+        return not (self._track.mission_id and snap.mission_id and snap.mission_id != self._track.mission_id)
+
+    async def _check_takeoff(self) -> None:
+        """Started but never in the air, and disarmed again (PX4's preflight auto-disarm, a start it
+        refused after all): start again, a bounded number of times; never call it a flight."""
+        snap = self.link.snapshot
+        if self._left_ground:
+            return
+        waited = time.monotonic() - self._started_t
+        fresh = snap.heartbeat_t > self._started_t
+        if not (fresh and not snap.armed and waited > 1.0) and waited < self.options.takeoff_timeout_s:
+            return
+        self._start_retries += 1
+        self.journal.record_event(
+            "no_takeoff", {"attempt": self._start_retries, "waited_s": round(waited, 1)}
+        )
+        if self._start_retries >= self.options.start_attempts:
+            if snap.armed and not snap.in_air:
+                await self._disarm_quietly()
+            raise FlightError(f"flight {self.number}: started {self._start_retries} times, never took off")
+        self.hub.event("warning", f"flight {self.number}: did not take off after the start; starting again")
+        await self._start_mission("start mission")
+
+    def _target_seq(self, snap: Snapshot) -> int | None:
+        """The position item being flown to: after the last item done, not before MISSION_CURRENT."""
+        current = self._track.last_reached + 1
+        if snap.mission_current_t > self._track.uploaded_t and self._ours(snap):
+            current = max(current, snap.mission_current)
+        return next((it.seq for it in self.raw[current:] if it.is_position), None)
+
+    def _check_stall(self) -> None:
+        snap = self.link.snapshot
+        if (
+            self._stalled is not None
+            or not self._left_ground
+            or not snap.has_position
+            or not snap.link_alive()
+        ):
+            return
+        seq = self._target_seq(snap)
+        if seq is None or self.raw[seq].command != Cmd.NAV_WAYPOINT:
+            self._stall.reset()
+            return
+        item = self.raw[seq]
+        distance = distance_m(snap.latitude_deg, snap.longitude_deg, item.x, item.y)
+        previous = next((it for it in reversed(self.raw[:seq]) if it.is_position), None)
+        leg = leg_time_s(previous, item, self.survey)
+        why = self._stall.update(now=time.monotonic(), target_seq=seq, distance_m=distance, leg_time_s=leg)
+        if why is None:
+            return
+        self._stalled = why
+        self.outcome = "stalled"
+        self.journal.record_event(
+            "mission_stalled", {"seq": seq, "reason": why, "distance_m": round(distance, 1)}
+        )
+        self.hub.event(
+            "mission_stalled",
+            f"flight {self.number}: the mission stopped advancing ({why}): pausing, flying the safe way home",
+            seq=seq,
+        )
 
     # -- gates ------------------------------------------------------------------------------
     async def _enter_preflight(self) -> None:
@@ -393,8 +536,11 @@ class FlightRunner:
         else:
             self.journal.add_upload(self.number, dumped)
         seconds = await upload_verified(self.link, items)
+        self._drain_events()  # captures that came in meanwhile belong to the old upload's photos
         self.raw = items
-        self._track = _Track()
+        self._slots = photo_slots(items)
+        self._track = _Track(uploaded_t=time.monotonic())
+        self._stall.reset()
         self.link.drain()
         self.journal.record_event(
             "uploaded",
@@ -417,9 +563,28 @@ class FlightRunner:
             timeout_s=self.options.arm_timeout_s,
             what="the vehicle to become armable",
         )
+        await self._settle_upload()
         if not self.link.snapshot.armed:
             await self._arm()
         self._gate_done = True
+
+    async def _settle_upload(self) -> None:
+        """Arm only once the autopilot shows the new mission (MISSION_CURRENT with its item count)
+        and a moment has passed: PX4 refuses Mission mode right after an upload ("Switching to
+        Mission is currently not available", FINDINGS run0), and every refused start is armed time
+        on the ground, battery the flight then lacks. Waiting disarmed costs nothing."""
+        uploaded = self._track.uploaded_t
+        try:
+            await self.link.wait_for(
+                lambda s: s.mission_current_t > uploaded and s.mission_total == len(self.raw),
+                timeout_s=5.0,
+                what="MISSION_CURRENT of the new mission",
+            )
+        except FlightError as exc:
+            log.info("%s (arming anyway)", exc.message)
+        rest = self.options.upload_settle_s - (time.monotonic() - uploaded)
+        if rest > 0:
+            await asyncio.sleep(rest)
 
     async def _arm(self) -> None:
         """Arm (the ack is enough here: the start that follows at once is confirmed from HEARTBEAT;
@@ -449,19 +614,17 @@ class FlightRunner:
                 if attempt > 1 and not self.link.snapshot.armed and not self.link.snapshot.in_air:
                     await self._arm()
                 sent = time.monotonic()
-
-                def started_or_refused(s: Snapshot, t0: float = sent) -> bool:
-                    return s.mode in (PxMode.MISSION, PxMode.TAKEOFF) or self.link.last_rejection[0] > t0
-
+                before = self.link.snapshot.mode
                 await self.link.call(what, self.link.mission.start_mission)
                 snap = await self.link.wait_for(
-                    started_or_refused,
+                    lambda s, t0=sent, b=before: self._started(s, t0, b) or self.link.last_rejection[0] > t0,
                     timeout_s=self.options.mode_confirm_s,
-                    what="MISSION mode in HEARTBEAT",
+                    what="fresh evidence of the start (HEARTBEAT, MISSION_CURRENT, in air)",
                     poll_s=0.01,
                 )
-                if snap.mode in (PxMode.MISSION, PxMode.TAKEOFF):
+                if self._started(snap, sent, before):
                     self._expect = {PxMode.MISSION, PxMode.TAKEOFF}
+                    self._started_t = sent
                     return True
                 raise FlightError(f"acknowledged, then refused: {self.link.last_rejection[1]}")
             except FlightError as exc:
@@ -470,6 +633,22 @@ class FlightRunner:
                 log.warning("%s attempt %d: %s", what, attempt, last)
                 await asyncio.sleep(0.1 * 2 ** (attempt - 1))
         raise FlightError(f"flight {self.number}: {what} failed {self.options.start_attempts} times: {last}")
+
+    def _started(self, s: Snapshot, sent: float, before: PxMode) -> bool:
+        """Fresh evidence that the mission runs: a heartbeat after the command saying armed and
+        MISSION, and either a mode change, the vehicle in the air, or MISSION_CURRENT after the
+        command saying this upload is active. A MISSION heartbeat alone is stale: PX4 stays in
+        MISSION mode, disarmed, after the previous flight landed."""
+        if not (s.heartbeat_t > sent and s.armed and s.mode in (PxMode.MISSION, PxMode.TAKEOFF)):
+            return False
+        if before not in (PxMode.MISSION, PxMode.TAKEOFF) or s.in_air:
+            return True
+        return (
+            s.mission_current_t > sent
+            and s.mission_state == _MISSION_ACTIVE
+            and s.mission_total == len(self.raw)
+            and self._ours(s)
+        )
 
     async def _enter_starting(self) -> None:
         try:
@@ -489,17 +668,15 @@ class FlightRunner:
 
     # -- airborne phases ---------------------------------------------------------------------
     def _resume_seq(self) -> int:
-        """The position item to resume at: the pose not yet photographed, or the next one."""
+        """The position item to resume at: the waypoint of the photo done last if it has no geotag
+        (its capture missing or off), else the position item after the last item done."""
         lr = self._track.last_reached
         positions = [it.seq for it in self.raw if it.is_position]
-        if lr < 0:
-            return positions[0]
-        item = self.raw[lr]
-        done = self.journal.geotagged_ids()
-        if item.photo_id and item.command == Cmd.NAV_WAYPOINT and item.photo_id not in done:
-            return lr
-        later = [s for s in positions if s > lr]
-        return later[0] if later else lr
+        last_photo = next((sl for sl in reversed(self._slots) if sl.capture_seq <= lr), None)
+        if last_photo is not None and last_photo.photo_id not in self.journal.geotagged_ids():
+            return last_photo.waypoint_seq
+        later = [seq for seq in positions if seq > lr]
+        return later[0] if later else (lr if lr >= 0 else positions[0])
 
     async def _enter_surveying(self) -> None:
         if self._previous is not Phase.PAUSED:
@@ -536,19 +713,20 @@ class FlightRunner:
             self.hub.event("failsafe", "the autopilot is landing (failsafe): waiting for touchdown")
             self._safe_home_pending = False
             return
-        self.outcome = (
-            "low_battery"
-            if self._low_battery
-            else "failsafe"
-            if self._autopilot_mode is PxMode.RTL
-            else "aborted"
-        )
+        if self.outcome not in ("stalled", "failed"):
+            self.outcome = (
+                "low_battery"
+                if self._low_battery
+                else "failsafe"
+                if self._autopilot_mode is PxMode.RTL
+                else "aborted"
+            )
         self._safe_home_pending = True
         await self._tick_returning()
 
     def _autopilot_landing(self) -> bool:
         """An autopilot LAND (emergency battery, for one) is never overridden."""
-        if self.link.snapshot.mode is PxMode.LAND and getattr(self, "_safe_home_pending", False):
+        if self.link.snapshot.mode is PxMode.LAND and self._safe_home_pending:
             self._safe_home_pending = False
             self.hub.event("failsafe", "the autopilot is landing: the safe way home is not flown")
             return True
@@ -556,7 +734,7 @@ class FlightRunner:
 
     async def _tick_returning(self) -> None:
         """Upload and start the safe way home, retrying while the link is down."""
-        if not getattr(self, "_safe_home_pending", False) or not self.link.snapshot.link_alive():
+        if not self._safe_home_pending or not self.link.snapshot.link_alive():
             return
         if self._autopilot_landing():
             return
@@ -568,8 +746,7 @@ class FlightRunner:
                 )
             if self._autopilot_landing():
                 return
-            last = self._track.last_reached
-            home = safe_home_items(self.raw, last)
+            home, last = self._safe_home()
             await self._upload(home, f"safe way home from item {last}")
             if self._autopilot_landing():
                 return
@@ -671,100 +848,154 @@ class FlightRunner:
     def _on_reached(self, reached: Reached) -> None:
         track = self._track
         seq = reached.seq
-        if seq in track.reached or not 0 <= seq < len(self.raw):
+        if seq in track.reached or not 0 <= seq < len(self.raw) or not self._ours(reached.snapshot):
             return
         if not track.reached and seq == self.link.stale_reached and reached.snapshot.mission_current < seq:
             return  # the previous mission's last item, still repeated by PX4
         track.reached.add(seq)
         track.last_reached = max(track.last_reached, seq)
-        item = self.raw[seq]
-        for watch in track.watches.values():
-            if watch.deadline is None and watch.waypoint_seq < seq:
-                watch.deadline = reached.t + self.options.miss_grace_s
-        if item.photo_id and item.command == Cmd.NAV_WAYPOINT and item.photo_id not in track.watches:
-            track.watches[item.photo_id] = _PhotoWatch(item.photo_id, seq, reached.t)
-
-    def _photo_for(self, cap: Capture) -> tuple[str, int] | None:
-        """(photo id, waypoint seq) a capture belongs to: the photo waypoint last reached when it
-        arrived, checked against where the capture was taken (a reached message lost while the
-        executor was down must not shift photos onto their neighbours)."""
-        where = self._capture_position(cap)
-        seq = self._track.last_reached
-        if 0 <= seq < len(self.raw):
-            item = self.raw[seq]
-            at_pose = where is None or distance_m(where[0], where[1], item.x, item.y) < _SAME_POSE_M
-            if item.photo_id and item.command == Cmd.NAV_WAYPOINT and at_pose:
-                return item.photo_id, seq
-        if where is not None:
-            best = min(
-                (
-                    (distance_m(where[0], where[1], it.x, it.y), it)
-                    for it in self.raw
-                    if it.photo_id and it.command == Cmd.NAV_WAYPOINT
-                ),
-                key=lambda d: d[0],
-                default=None,
-            )
-            if best is not None and best[0] < _SAME_POSE_M:
-                return str(best[1].photo_id), best[1].seq
-        cur = cap.snapshot.mission_current
-        for seq in (cur, cur - 1):
+        self._note_flown(seq)
+        self._stall.progress(reached.t)
+        for slot in self._slots:
             if (
-                0 <= seq < len(self.raw)
-                and self.raw[seq].command == Cmd.IMAGE_START_CAPTURE
-                and self.raw[seq].photo_id
+                slot.capture_seq <= seq
+                and slot.photo_id not in track.captured
+                and slot.photo_id not in track.watches
             ):
-                wp = next((s for s in range(seq, -1, -1) if self.raw[s].command == Cmd.NAV_WAYPOINT), seq)
-                return str(self.raw[seq].photo_id), wp
-        return None
+                track.watches[slot.photo_id] = _PhotoWatch(
+                    slot.photo_id, reached.t + self.options.miss_grace_s
+                )
 
-    @staticmethod
-    def _capture_position(cap: Capture) -> tuple[float, float] | None:
+    def _note_flown(self, seq: int) -> None:
+        for item in self.raw[: seq + 1]:
+            if item.is_position and item.flight_item is not None:
+                self._flown_item = max(self._flown_item, item.flight_item)
+
+    def _safe_home(self) -> tuple[list[RawItem], int]:
+        """The safe way home over the whole flight flown so far (not only the current upload)."""
+        flown = [
+            it.seq
+            for it in self._flight_raw
+            if it.is_position and it.flight_item is not None and it.flight_item <= self._flown_item
+        ]
+        last = flown[-1] if flown else 0
+        return safe_home_items(self._flight_raw, last), last
+
+    def _capture_view(self, cap: Capture) -> CaptureView:
         f = capture_fields(cap.fields)
         lat, lon = float(f["latitude_deg"] or 0.0), float(f["longitude_deg"] or 0.0)
+        rel = float(f["relative_altitude_m"] or 0.0)
+        snap = cap.snapshot
         if lat == 0.0 and lon == 0.0:
-            snap = cap.snapshot
-            return (snap.latitude_deg, snap.longitude_deg) if snap.has_position else None
-        return lat, lon
+            lat, lon, rel = snap.latitude_deg, snap.longitude_deg, snap.relative_altitude_m
+        gimbal_yaw = snap.gimbal_yaw_deg if math.isfinite(snap.gimbal_yaw_deg) else 0.0
+        _, _, cam_yaw = _camera_attitude(cap.fields.get("q"), snap, gimbal_yaw)
+        return CaptureView(lat, lon, rel, cam_yaw)
+
+    def _photo_for(self, cap: Capture, index: int | None) -> PhotoSlot | None:
+        """The photo a capture belongs to: by sequence and 3-D view (executor.attribution); a
+        capture asked for again after a restart has no sequence, only its 3-D view."""
+        view = self._capture_view(cap)
+        if not math.isfinite(view.latitude_deg):
+            return None
+        if index is not None and index in self._recovering:
+            self._recovering.discard(index)
+            return nearest_photo(self._slots, view)
+        return match_capture(
+            self._slots,
+            view,
+            done_seq=self._track.last_reached,
+            captured=self._track.captured,
+            pending=set(self._track.watches),
+        )
 
     def _on_capture(self, cap: Capture) -> None:
-        found = self._photo_for(cap)
-        if found is None:
-            self.journal.record_event("capture_unmatched", {"fields": cap.fields})
+        index = cap.fields.get("image_index")
+        index = int(index) if isinstance(index, int | float) else None
+        self._note_capture_index(index)
+        self._stall.progress(cap.t)
+        slot = self._photo_for(cap, index)
+        if slot is None:
+            self.journal.record_event("capture_unmatched", {"index": index, "fields": cap.fields})
             return
-        photo_id, wp_seq = found
-        watch = self._track.watches.get(photo_id)
+        photo_id = slot.photo_id
+        self._track.captured.add(photo_id)
+        self._track.watches.pop(photo_id, None)
         if photo_id in self.journal.geotagged_ids():
-            self.journal.record_event("capture_duplicate", {"photo_id": photo_id})
+            self.journal.record_event("capture_duplicate", {"photo_id": photo_id, "index": index})
             return
-        tag, problem = self._geotag(cap, photo_id, wp_seq)
+        tag, problem = self._geotag(cap, photo_id, slot.waypoint_seq)
         if problem is not None and self.options.camera_miss == "retake":
             self._miss(photo_id, problem)
-            if watch:
-                watch.deadline = -1.0
             return
         if self.journal.record_geotag(tag):
             self.captured_this_flight += 1
             self.hub.report("geotag", tag)
             self.journal.record_event(
-                "geotag", {"photo_id": photo_id, "latency_ms": round((time.monotonic() - cap.t) * 1000.0, 2)}
+                "geotag",
+                {
+                    "photo_id": photo_id,
+                    "index": index,
+                    "latency_ms": round((time.monotonic() - cap.t) * 1000.0, 2),
+                },
             )
-        if watch:
-            watch.deadline = -1.0
+
+    def _note_capture_index(self, index: int | None) -> None:
+        """The highest image index seen, kept in the journal: after a kill, the captures after it are
+        asked for again."""
+        if index is None:
+            return
+        try:
+            last = int(self.journal.meta("last_capture_index"))
+        except (KeyError, ValueError):
+            last = -1
+        if index > last:
+            self.journal.set_meta("last_capture_index", str(index))
 
     def _miss(self, photo_id: str, reason: str) -> None:
         self.journal.record_miss(photo_id, self.number or 0, reason)
         self.hub.event(
             "photo_missed", f"photo {photo_id}: {reason}", photo_id=photo_id, action=self.options.camera_miss
         )
+        if (
+            self.options.camera_miss == "retake"
+            and self._retakes.get(photo_id, 0) < self.options.immediate_retakes
+            and photo_id not in self._retake_queue
+        ):
+            self._retake_queue.append(photo_id)
+
+    async def _retake_now(self) -> None:
+        """Fly back to a missed pose while still near it (pause, upload from its waypoint, go on),
+        rather than spend a later battery on it; once per photo and flight."""
+        if not self._retake_queue or self._stalled is not None or self._low_battery:
+            return
+        photo_id = self._retake_queue.pop(0)
+        if photo_id in self.journal.geotagged_ids():
+            return
+        slot = next((sl for sl in self._slots if sl.photo_id == photo_id), None)
+        if slot is None:
+            return
+        self._retakes[photo_id] = self._retakes.get(photo_id, 0) + 1
+        await self.link.call("pause mission", self.link.mission.pause_mission)
+        await self.link.wait_for(
+            lambda s: s.mode is PxMode.HOLD or not s.link_alive(), timeout_s=10.0, what="HOLD mode"
+        )
+        self._expect = {PxMode.HOLD, PxMode.MISSION, PxMode.TAKEOFF}
+        await self._upload(remainder_items(self.raw, slot.waypoint_seq), f"retake {photo_id}")
+        await self._start_mission("retake")
+        self._odd_mode_since = None
+        self._autopilot_mode = None
+        self.hub.event(
+            "retake", f"flight {self.number}: retaking photo {photo_id} at once", photo_id=photo_id
+        )
 
     def _check_watches(self, now: float) -> None:
         done = None
         for watch in list(self._track.watches.values()):
-            if watch.deadline is None or watch.deadline < 0 or now < watch.deadline:
+            if now < watch.deadline:
                 continue
             done = done if done is not None else self.journal.geotagged_ids()
-            watch.deadline = -1.0
+            del self._track.watches[watch.photo_id]
             if watch.photo_id not in done:
                 self._miss(watch.photo_id, "the camera did not confirm the capture")
 
@@ -842,13 +1073,22 @@ class FlightRunner:
         heading_tolerance = (
             self.options.nadir_heading_tolerance_deg
             if planned_pitch is not None and planned_pitch <= -NADIR_PITCH_DEG
-            else self.options.heading_tolerance_deg
+            else self.heading_tolerance_deg
         )
         if e_head is not None and abs(e_head) > heading_tolerance:
             problem = f"camera heading {cam_yaw:.0f} deg, planned {planned_cam_yaw:.0f} deg"
         elif e_pitch is not None and abs(e_pitch) > self.options.gimbal_tolerance_deg:
             problem = f"gimbal pitch {pitch:.0f} deg, planned {planned_pitch:.0f} deg"
         return tag, problem
+
+    @property
+    def heading_tolerance_deg(self) -> float:
+        """What PX4 guarantees at a photo: MIS_YAW_ERR (plus a margin), never less than asked for."""
+        limits = getattr(self.link, "vehicle_limits", None)
+        yaw_err = getattr(limits, "yaw_error_deg", None)
+        if yaw_err is None:
+            return self.options.heading_tolerance_deg
+        return max(self.options.heading_tolerance_deg, float(yaw_err) + self.options.yaw_margin_deg)
 
     def _mission_of(self, item: RawItem) -> str | None:
         """The survey mission a raw item's flight item belongs to."""

@@ -113,6 +113,11 @@ class Snapshot:
     gimbal_roll_deg: float = math.nan
     mission_current: int = -1
     mission_total: int = 0
+    # MISSION_CURRENT's mission_state (MISSION_STATE: 2 not started, 3 active, 4 paused, 5 complete),
+    # mission_id (PX4's opaque id of the stored mission; 0 = not sent) and arrival time.
+    mission_state: int = 0
+    mission_id: int = 0
+    mission_current_t: float = 0.0
     last_reached: int = -1
     home_latitude_deg: float = math.nan
     home_longitude_deg: float = math.nan
@@ -324,7 +329,15 @@ class Link:
         self.events.put_nowait(Reached(time.monotonic(), seq, self.snapshot))
 
     def _on_current(self, f: dict[str, Any], sysid: int, compid: int) -> None:
-        self._update(mission_current=int(f.get("seq", -1)), mission_total=int(f.get("total", 0) or 0))
+        if compid != 1:
+            return
+        self._update(
+            mission_current=int(f.get("seq", -1)),
+            mission_total=int(f.get("total", 0) or 0),
+            mission_state=int(f.get("mission_state", 0) or 0),
+            mission_id=int(f.get("mission_id", 0) or 0),
+            mission_current_t=time.monotonic(),
+        )
 
     def _on_gimbal(self, f: dict[str, Any], sysid: int, compid: int) -> None:
         q = f.get("q")
@@ -407,7 +420,11 @@ class Link:
             ) from exc
 
     async def send_command_long(
-        self, command: int, params: list[float | None], target_component: int = 1
+        self,
+        command: int,
+        params: list[float | None],
+        target_component: int = 1,
+        timeout_s: float | None = None,
     ) -> int:
         """Send a COMMAND_LONG and return its MAV_RESULT (0 = accepted)."""
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
@@ -428,11 +445,28 @@ class Link:
             target_component_id=target_component,
             fields_json=json.dumps(fields),
         )
-        ack = await self.call(f"command {command}", lambda: self.direct.send_command(message))
+        ack = await self.call(
+            f"command {command}", lambda: self.direct.send_command(message), timeout_s=timeout_s
+        )
         try:
             return int(json.loads(ack.fields_json).get("result", -1))
         except (ValueError, TypeError, AttributeError):
             return -1
+
+    async def request_capture(self, index: int) -> bool:
+        """Ask for CAMERA_IMAGE_CAPTURED of one image index again (MAV_CMD_REQUEST_MESSAGE, param2 =
+        index): the autopilot's camera first, then a MAVLink camera. True if one accepted; the
+        message itself arrives on :attr:`events` like a live capture."""
+        for component in (1, 100):
+            try:
+                answer = await self.send_command_long(
+                    512, [263.0, float(index)], target_component=component, timeout_s=3.0
+                )
+                if answer == 0:
+                    return True
+            except FlightError:
+                continue
+        return False
 
     def drain(self) -> None:
         """Forget queued captures and reached items (a new mission went up).

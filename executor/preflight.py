@@ -146,7 +146,7 @@ def run_preflight(
 
 
 # PX4 parameters that limit what a mission may do (0 or absent = no limit).
-_LIMIT_PARAMS = ("GF_MAX_HOR_DIST", "GF_MAX_VER_DIST", "MIS_DIST_1WP", "MPC_XY_VEL_MAX")
+_LIMIT_PARAMS = ("GF_MAX_HOR_DIST", "GF_MAX_VER_DIST", "MIS_DIST_1WP", "MPC_XY_VEL_MAX", "MIS_YAW_ERR")
 
 
 @dataclass(frozen=True)
@@ -157,6 +157,9 @@ class VehicleLimits:
     max_vertical_m: float | None = None
     max_first_waypoint_m: float | None = None
     max_speed_m_s: float | None = None
+    # MIS_YAW_ERR: PX4 starts a waypoint's hold once the heading is this close to param4, and
+    # photographs after the hold without turning further (the photo's heading guarantee).
+    yaw_error_deg: float | None = None
 
 
 async def read_vehicle_limits(link: Link, timeout_s: float = 20.0) -> VehicleLimits:
@@ -176,7 +179,11 @@ async def read_vehicle_limits(link: Link, timeout_s: float = 20.0) -> VehicleLim
         return value if value is not None and value > 0 else None
 
     return VehicleLimits(
-        limit("GF_MAX_HOR_DIST"), limit("GF_MAX_VER_DIST"), limit("MIS_DIST_1WP"), limit("MPC_XY_VEL_MAX")
+        limit("GF_MAX_HOR_DIST"),
+        limit("GF_MAX_VER_DIST"),
+        limit("MIS_DIST_1WP"),
+        limit("MPC_XY_VEL_MAX"),
+        limit("MIS_YAW_ERR"),
     )
 
 
@@ -204,10 +211,10 @@ def check_vehicle_limits(survey: Survey, items: Sequence[RawItem], limits: Vehic
     if limits.max_first_waypoint_m is not None and first is not None:
         gap = distance_m(home[0], home[1], first.x, first.y)
         if gap > limits.max_first_waypoint_m:
-            raise SafetyError(
-                f"the first waypoint is {gap:.0f} m from home; the vehicle refuses more than "
-                f"{limits.max_first_waypoint_m:.0f} m (MIS_DIST_1WP)",
-                field="MIS_DIST_1WP",
+            # PX4 1.17 only warns ("Has no effect on mission validity"): so do we.
+            warnings.append(
+                f"the first waypoint is {gap:.0f} m from home, beyond the vehicle's MIS_DIST_1WP "
+                f"{limits.max_first_waypoint_m:.0f} m (PX4 warns only)"
             )
     if limits.max_speed_m_s is not None and survey.drone.cruise_speed_m_s > limits.max_speed_m_s:
         warnings.append(

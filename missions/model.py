@@ -102,7 +102,10 @@ class DroneLimits(_Frozen):
     yaw_rate_deg_s: float = Field(default=45.0, gt=1.0, le=720.0)
     gimbal_settle_s: float = Field(default=0.5, ge=0.0, le=10.0)
     photo_hold_s: float = Field(default=1.0, ge=0.0, le=30.0, description="hover time at each photo pose")
-    acceptance_radius_m: float = Field(default=0.5, gt=0.0, le=10.0)
+    # PX4's NAV_ACC_RAD default. With 0.5 m PX4 SITL overshot waypoints and crept away along the leg
+    # (5 of 6 wall flights, shared/px4-sitl-capture run 3); with 2.0 m none of 10 did. The photo
+    # waypoint's hold lets the vehicle settle on the pose after acceptance (captures 0.5-1.6 m off).
+    acceptance_radius_m: float = Field(default=2.0, gt=0.0, le=10.0)
     max_altitude_m: float = Field(default=120.0, gt=2.0, le=500.0, description="altitude limit above take-off")
     # What the kinematic time model misses, from the recorded PX4 SITL runs (shared/px4-sitl-capture):
     # 20 m climbed in 19 s at 1.5 m/s, 30 m landed in 34 s at 1 m/s plus 2 s to disarm, 15 m legs ~1.5 s slow.

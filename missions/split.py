@@ -82,6 +82,7 @@ from missions.safety import keepout_at
 __all__ = [
     "ROUTE_SIMPLIFY_M",
     "estimate_flight_time_s",
+    "estimate_remaining_time_s",
     "leg_time_s",
     "mission_flight",
     "move_time_s",
@@ -171,6 +172,23 @@ def estimate_flight_time_s(
         return 0.0
     start = _State(items[0].x_m, items[0].y_m, ground_z_m, None)
     return _advance(items, start, drone, ground_z_m)[0]
+
+
+def estimate_remaining_time_s(
+    items: Sequence[FlightItem],
+    drone: DroneLimits,
+    *,
+    x_m: float,
+    y_m: float,
+    z_m: float,
+    heading_deg: float | None = None,
+    ground_z_m: float = 0.0,
+) -> float:
+    """Time to fly the rest of a flight, ``items``, from where the vehicle is now (the executor's
+    in-flight estimate, so that plan and flight agree on one time model)."""
+    if not items:
+        return 0.0
+    return _advance(items, _State(x_m, y_m, z_m, heading_deg), drone, ground_z_m)[0]
 
 
 # ---------------------------------------------------------------- routes on a mission's geometry

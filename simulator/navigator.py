@@ -38,6 +38,8 @@ MAX_ITEMS_PER_TICK = 64
 RUNAWAY_LOOKAHEAD_M = 5.0  # PositionSmoothing's "turning" branch aims this far ahead on the line
 RUNAWAY_SPEED_M_S = 0.35  # the creep seen in PX4's log (0.2-0.5 m/s)
 MIN_LEG_FOR_RUNAWAY_M = 1.0  # legs shorter than this have no usable line direction
+TURNING_MIN_SPEED_M_S = 0.2  # PositionSmoothing::_isTurning: velocity longer than this ...
+TURNING_COS_ALIGN = 0.98  # ... and more than ~11 deg off the direction to the target
 
 
 def _finite(value: float) -> bool:
@@ -198,7 +200,7 @@ class MissionRunner:
                 return None
             if self.phase == "start":
                 self.target = self._target_of(v, item)
-                self.leg_from = (v.n, v.e)
+                self.leg_from = self._previous_point(v, store.current)
                 self.runaway = False
                 self.phase = "approach"
             assert self.target is not None
@@ -236,6 +238,23 @@ class MissionRunner:
                 continue
         return None
 
+    def _previous_point(self, v: Vehicle, seq: int) -> tuple[float, float]:
+        """Where the leg to item ``seq`` starts: the previous position item, else the vehicle."""
+        for item in reversed(self.store.items[:seq]):
+            if item.has_position and item.command != 22 and (item.x or item.y):
+                return v.proj.project(item.lat_deg, item.lon_deg)
+        return v.n, v.e
+
+    @staticmethod
+    def _turning(v: Vehicle, sp: Setpoint, distance: float, radius: float) -> bool:
+        """PositionSmoothing::_isTurning: moving (> 0.2 m/s) more than ~11 deg off the direction to
+        the target while outside its acceptance radius."""
+        speed = math.hypot(v.vn, v.ve)
+        if speed <= TURNING_MIN_SPEED_M_S or distance <= radius:
+            return False
+        cos_align = (v.vn * (sp.north - v.n) + v.ve * (sp.east - v.e)) / (speed * distance)
+        return cos_align < TURNING_COS_ALIGN
+
     def _creep(self, v: Vehicle, item: MissionItem, sp: Setpoint) -> Setpoint:
         """The approach setpoint; once past the target outside its radius, PX4's runaway creep."""
         from simulator.vehicle import Setpoint
@@ -249,8 +268,12 @@ class MissionRunner:
             return sp
         un, ue = leg_n / length, leg_e / length
         along = (v.n - fn) * un + (v.e - fe) * ue
+        across = abs(-(v.n - fn) * ue + (v.e - fe) * un)
         distance = math.hypot(sp.north - v.n, sp.east - v.e)
-        if not self.runaway and along > length and distance > self._radius(v, item):
+        # Overshot along the leg (the point mass swings wide at corners where PX4's trajectory
+        # generator turns inside the radius: only a miss mostly along the line counts).
+        overshot = along - length > across
+        if not self.runaway and overshot and self._turning(v, sp, distance, self._radius(v, item)):
             self.runaway = True
             v.truth("runaway", seq=item.seq, distance_m=distance)
         if not self.runaway:

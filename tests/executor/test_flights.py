@@ -36,6 +36,12 @@ from simulator.testing import RunningSimulator, running_simulator
 pytestmark = pytest.mark.timeout(180)
 
 SPEED = 20.0
+# PX4 1.17 defaults, which the simulator uses: what PX4 guarantees about a photo's pose and view.
+MIS_YAW_ERR_DEG = 12.0
+NAV_MC_ALT_RAD_M = 0.8
+# Realistic conditions (issue 10): GNSS error drifting about 2 m, 5 m/s wind with gusts.
+NOISE_M = 2.0
+WIND = (4.0, 3.0)
 
 
 @contextlib.contextmanager
@@ -70,7 +76,9 @@ def truth_captures(sim: RunningSimulator) -> list[dict[str, Any]]:
     return [r for r in sim.truth() if r["event"] == "capture"]
 
 
-def assert_one_good_geotag_per_photo(survey: Survey, run_dir: Path, sim: RunningSimulator) -> list[Geotag]:
+def assert_one_good_geotag_per_photo(
+    survey: Survey, run_dir: Path, sim: RunningSimulator, noise_m: float = 0.0
+) -> list[Geotag]:
     """Exactly one geotag per planned photo, each near its pose, each a real capture of the simulator."""
     tags = geotags(run_dir)
     ids = [t.photo_id for t in tags]
@@ -79,10 +87,14 @@ def assert_one_good_geotag_per_photo(survey: Survey, run_dir: Path, sim: Running
     truth = truth_captures(sim)
     for tag in tags:
         pose = planned[tag.photo_id]
-        assert tag.error_horizontal_m is not None and tag.error_horizontal_m < 1.5, tag
+        # PX4's guarantees at a photo: accepted inside the acceptance radius (then held on the pose),
+        # within NAV_MC_ALT_RAD vertically, heading within MIS_YAW_ERR; reported positions carry the
+        # GNSS drift on top when the flight has noise.
+        assert tag.error_horizontal_m is not None, tag
+        assert tag.error_horizontal_m < survey.drone.acceptance_radius_m + noise_m / 2, tag
         assert tag.mission_id == next(m.id for m in survey.missions if pose in m.items)
-        assert abs(tag.relative_altitude_m - pose.relative_altitude_m) < 1.0, tag
-        assert angle_close(tag.camera_yaw_deg, pose.heading_deg + pose.gimbal_yaw_deg, 10.0), tag
+        assert abs(tag.relative_altitude_m - pose.relative_altitude_m) < NAV_MC_ALT_RAD_M + noise_m, tag
+        assert angle_close(tag.camera_yaw_deg, pose.heading_deg + pose.gimbal_yaw_deg, MIS_YAW_ERR_DEG + 1), tag
         assert abs(tag.camera_pitch_deg - pose.gimbal_pitch_deg) < 5.0, tag
         same = [
             c
@@ -95,18 +107,27 @@ def assert_one_good_geotag_per_photo(survey: Survey, run_dir: Path, sim: Running
     return tags
 
 
-def test_multi_flight_survey_cli(tmp_path: Path) -> None:
-    """The whole survey over several batteries with automatic swaps; geo.txt for ODM."""
+def realistic(noise_m: float, seed: int = 1) -> dict[str, Any]:
+    """Simulator options of a flight in realistic conditions (none for the ideal case)."""
+    if noise_m == 0:
+        return {}
+    return {"gps_noise_m": noise_m, "wind": f"{WIND[0]},{WIND[1]}", "seed": seed}
+
+
+@pytest.mark.parametrize("noise_m", [0.0, NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
+    """The whole survey over several batteries with automatic swaps; geo.txt for ODM; in ideal and
+    in realistic conditions every planned photo is taken exactly once, at its pose and view."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    with simulator_for(survey) as sim:
+    with simulator_for(survey, **realistic(noise_m)) as sim:
         done = subprocess.run(
             fly_command(survey_file, sim, run_dir), capture_output=True, text=True, timeout=150
         )
         assert done.returncode == 0, done.stderr[-2000:]
         assert "geotags: 16 of 16 planned photos" in done.stdout
-        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             outcomes = journal.flight_outcomes()
             assert len(outcomes) >= 2 and all(o == "completed" for _, o in outcomes)
@@ -164,9 +185,15 @@ async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
             uploads = [d for _, _, d in journal.events("uploaded")]
             assert any(d["what"].startswith("safe way home") for d in uploads)
             retaken = sum(journal.misses().values())
+            refused = [d for _, _, d in journal.events("capture_duplicate")]
+            unmatched = [d for _, _, d in journal.events("capture_unmatched")]
         # No picture taken on the way home: every capture of the simulator has its geotag, or is
         # one the executor refused and retook (a shot caught mid-pause, off its planned view).
-        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken
+        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken, (
+            refused,
+            unmatched,
+            [(c["index"], c["source"]) for c in truth_captures(sim)],
+        )
         assert not [r for r in sim.truth() if r["event"] == "mode" and "RTL" in json.dumps(r)]
 
 
@@ -276,7 +303,8 @@ async def test_link_loss_10s_mid_flight(tmp_path: Path) -> None:
 
 @run_async
 async def test_camera_miss_is_retaken(tmp_path: Path) -> None:
-    """A capture the camera never confirms is recorded as a miss and flown again later."""
+    """A capture the camera never confirms is noticed in flight and retaken at once (pause, back to
+    the pose, shoot, go on), not left for a later battery."""
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
@@ -284,10 +312,12 @@ async def test_camera_miss_is_retaken(tmp_path: Path) -> None:
         summary = await run_survey(
             survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
         )
-        assert summary.complete and summary.flights == 2
+        assert summary.complete and summary.flights == 1
         assert_one_good_geotag_per_photo(survey, run_dir, sim)
         with Journal.open(run_dir) as journal:
             assert sum(journal.misses().values()) == 1
+            retakes = [d for _, _, d in journal.events("retake")]
+            assert len(retakes) == 1 and retakes[0]["photo_id"] == survey.photo_ids[3]
 
 
 # -- operators over MQTT -------------------------------------------------------------------------
@@ -305,7 +335,9 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
     run_dir = tmp_path / "run"
     root = "archcapture/v1/d9"
     seen: list[dict[str, Any]] = []
-    with simulator_for(survey) as sim:
+    # The pack outlasts the survey's conservative 200 s: the flights are planned to the budget, and
+    # a pause of a second (20 s simulated) would otherwise rightly send the vehicle home.
+    with simulator_for(survey, battery_s=500.0) as sim:
         async with aiomqtt.Client("127.0.0.1", broker.port, username="op", password="s3cret") as op:
             await op.subscribe(f"{root}/#", qos=1)
             listener = asyncio.create_task(_mqtt_events(op, seen))

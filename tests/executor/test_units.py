@@ -13,7 +13,8 @@ from executor_fixtures import make_survey, run_async
 import executor
 from executor.abort import remainder_items, safe_home_items
 from executor.control import Hub
-from executor.flight import Inputs, Phase, remaining_time_s, select_phase
+from executor.flight import Inputs, Phase, select_phase
+from executor.timing import remaining_time_s
 from executor.geotags import Geotag, export_all, geo_txt_lines, quaternion_to_euler_deg
 from executor.journal import Journal
 from executor.link import PxMode, Snapshot, decode_px4_mode
@@ -367,8 +368,9 @@ def test_vehicle_limits_refuse_what_px4_would() -> None:
         check_vehicle_limits(survey, raw, VehicleLimits(max_vertical_m=5.0))
     with pytest.raises(SafetyError, match="GF_MAX_HOR_DIST"):
         check_vehicle_limits(survey, raw, VehicleLimits(max_horizontal_m=20.0))
-    with pytest.raises(SafetyError, match="MIS_DIST_1WP"):
-        check_vehicle_limits(survey, raw, VehicleLimits(max_first_waypoint_m=1.0))
+    # PX4 1.17 only warns about MIS_DIST_1WP ("Has no effect on mission validity"): a warning, no refusal
+    warned = check_vehicle_limits(survey, raw, VehicleLimits(max_first_waypoint_m=1.0))
+    assert len(warned) == 1 and "MIS_DIST_1WP" in warned[0]
     assert "MPC_XY_VEL_MAX" in check_vehicle_limits(survey, raw, VehicleLimits(max_speed_m_s=2.0))[0]
 
 
