@@ -26,7 +26,15 @@ from collections.abc import Sequence
 
 from missions.mavlink_items import Command, Frame, RawItem
 
-__all__ = ["gimbal_state_before", "position_seqs", "remainder_items", "safe_home_items"]
+__all__ = [
+    "SAFE_HOME_ACCEPTANCE_M",
+    "gimbal_state_before",
+    "position_seqs",
+    "remainder_items",
+    "safe_home_items",
+]
+
+SAFE_HOME_ACCEPTANCE_M = 2.0
 
 
 def _renumber(items: Sequence[RawItem]) -> list[RawItem]:
@@ -64,7 +72,8 @@ def safe_home_items(raw: Sequence[RawItem], last_reached: int) -> list[RawItem]:
                 frame=Frame.GLOBAL_RELATIVE_ALT,
                 command=Command.NAV_WAYPOINT,
                 param1=0.0,
-                param2=item.param2 if item.command == Command.NAV_WAYPOINT else 1.0,
+                # never a radius PX4 can overshoot and run away from (run 3): at least NAV_ACC_RAD's 2 m
+                param2=max(item.param2 or 0.0, SAFE_HOME_ACCEPTANCE_M),
                 param3=0.0,
                 param4=None,
                 x=item.x,

@@ -256,6 +256,7 @@ class FlightRunner:
         self._retake_queue: list[str] = []
         self._recovering: set[int] = set()
         self._safe_home_pending = False
+        self._return_stalled = False
 
     # -- the loop ---------------------------------------------------------------------------
     async def run(self) -> str:
@@ -436,6 +437,7 @@ class FlightRunner:
             await self._retake_now()
         if self.phase is Phase.RETURNING:
             await self._tick_returning()
+            await self._check_return_stall()
         self._maybe_progress()
 
     def _note_mission_id(self, snap: Snapshot) -> None:
@@ -476,36 +478,51 @@ class FlightRunner:
             current = max(current, snap.mission_current)
         return next((it.seq for it in self.raw[current:] if it.is_position), None)
 
-    def _check_stall(self) -> None:
-        snap = self.link.snapshot
-        if (
-            self._stalled is not None
-            or not self._left_ground
-            or not snap.has_position
-            or not snap.link_alive()
-        ):
-            return
+    def _stall_reason(self, snap: Snapshot) -> str | None:
+        """Why the mission stopped advancing, or None (executor.watchdog)."""
+        if not self._left_ground or not snap.has_position or not snap.link_alive():
+            return None
         seq = self._target_seq(snap)
         if seq is None or self.raw[seq].command != Cmd.NAV_WAYPOINT:
             self._stall.reset()
-            return
+            return None
         item = self.raw[seq]
         distance = distance_m(snap.latitude_deg, snap.longitude_deg, item.x, item.y)
         previous = next((it for it in reversed(self.raw[:seq]) if it.is_position), None)
         leg = leg_time_s(previous, item, self.survey)
-        why = self._stall.update(now=time.monotonic(), target_seq=seq, distance_m=distance, leg_time_s=leg)
+        return self._stall.update(now=time.monotonic(), target_seq=seq, distance_m=distance, leg_time_s=leg)
+
+    def _check_stall(self) -> None:
+        snap = self.link.snapshot
+        if self._stalled is not None:
+            return
+        why = self._stall_reason(snap)
         if why is None:
             return
+        seq = self._stall.target_seq
         self._stalled = why
         self.outcome = "stalled"
-        self.journal.record_event(
-            "mission_stalled", {"seq": seq, "reason": why, "distance_m": round(distance, 1)}
-        )
+        self.journal.record_event("mission_stalled", {"seq": seq, "reason": why})
         self.hub.event(
             "mission_stalled",
             f"flight {self.number}: the mission stopped advancing ({why}): pausing, flying the safe way home",
             seq=seq,
         )
+
+    async def _check_return_stall(self) -> None:
+        """The safe way home can stall too: then the autopilot's own RTL brings the vehicle back,
+        said loudly (PX4's straight RTL is the last resort, never the plan)."""
+        snap = self.link.snapshot
+        if self._safe_home_pending or snap.mode is not PxMode.MISSION or self._return_stalled:
+            return
+        why = self._stall_reason(snap)
+        if why is None:
+            return
+        self._return_stalled = True
+        self.journal.record_event("return_stalled", {"reason": why})
+        self.hub.event("warning", f"flight {self.number}: the safe way home stalled ({why}): commanding RTL")
+        self._expect = {PxMode.RTL, PxMode.LAND, PxMode.MISSION}
+        await self.link.call("return to launch", self.link.action.return_to_launch)
 
     # -- gates ------------------------------------------------------------------------------
     async def _enter_preflight(self) -> None:

@@ -30,6 +30,7 @@ from executor.flight import FlightOptions
 from executor.geotags import Geotag
 from executor.journal import Journal
 from missions.errors import FlightError
+from missions.geodesy import distance_m
 from missions.model import Survey
 from simulator.testing import RunningSimulator, running_simulator
 
@@ -94,7 +95,9 @@ def assert_one_good_geotag_per_photo(
         assert tag.error_horizontal_m < survey.drone.acceptance_radius_m + noise_m / 2, tag
         assert tag.mission_id == next(m.id for m in survey.missions if pose in m.items)
         assert abs(tag.relative_altitude_m - pose.relative_altitude_m) < NAV_MC_ALT_RAD_M + noise_m, tag
-        assert angle_close(tag.camera_yaw_deg, pose.heading_deg + pose.gimbal_yaw_deg, MIS_YAW_ERR_DEG + 1), tag
+        assert angle_close(tag.camera_yaw_deg, pose.heading_deg + pose.gimbal_yaw_deg, MIS_YAW_ERR_DEG + 1), (
+            tag
+        )
         assert abs(tag.camera_pitch_deg - pose.gimbal_pitch_deg) < 5.0, tag
         same = [
             c
@@ -155,6 +158,38 @@ def test_plan_outside_geofence_refused_before_takeoff(tmp_path: Path) -> None:
         assert "outside the geofence" in done.stderr and "Traceback" not in done.stderr
         events = {r["event"] for r in sim.truth()}
         assert "mission_upload" not in events and "arm" not in events and "takeoff" not in events
+
+
+@run_async
+async def test_a_stalled_mission_is_detected_and_the_vehicle_flown_home(tmp_path: Path) -> None:
+    """PX4 run 3: with too small an acceptance radius the vehicle overshoots a waypoint and creeps
+    away for ever while the mission never advances. The executor notices, pauses, flies the safe
+    way home and lands at the take-off point; the run ends with the vehicle disarmed on the ground."""
+    base = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey = base.model_copy(update={"drone": base.drone.model_copy(update={"acceptance_radius_m": 0.3})})
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    # 5 m/s wind blowing along the first leg (the access route runs north): PX4's overshoot
+    with simulator_for(survey, wind="5.0,0.0") as sim:
+        # each flight stalls somewhere; the run ends complete or after flights without progress
+        with contextlib.suppress(FlightError):
+            await run_survey(survey_file, sim.connection_url, run_dir, auto_continue=True, console=False)
+        truth = sim.truth()
+        state = sim.state()
+    assert [r for r in truth if r["event"] == "runaway"], "the simulator did not overshoot"
+    with Journal.open(run_dir) as journal:
+        stalls = [d for _, _, d in journal.events("mission_stalled") if "reason" in d]
+        outcomes = [o for _, o in journal.flight_outcomes()]
+        uploads = [d["what"] for _, _, d in journal.events("uploaded")]
+    assert stalls and outcomes.count("stalled") == len(stalls), (stalls, outcomes)
+    assert sum(w.startswith("safe way home") for w in uploads) == len(stalls)
+    landings = [r for r in truth if r["event"] == "landed"]
+    assert len(landings) == len(outcomes)
+    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg)
+    for landing in landings:  # every time back at the take-off point, not where it ran off to
+        assert distance_m(landing["lat"], landing["lon"], *home) < 3.0, landing
+    assert not state["armed"] and state["landed"]
+    assert not [r for r in truth if r["event"] == "mode" and "RTL" in json.dumps(r)]
 
 
 @run_async
@@ -231,23 +266,26 @@ async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_p
 
 def test_kill9_and_resume(tmp_path: Path) -> None:
     """kill -9 of the executor at random moments (start-up, mid-flight, during the swap), then
-    --resume each time: exactly one geotag per planned photo, none lost, none doubled."""
+    --resume each time, in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
+    none doubled. Once, the vehicle takes two photos while no executor listens: PX4 does not send
+    them again by itself, so the resumed executor asks for them by image index."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     rng = random.Random(5)
     # (captures the simulator must have taken, then a random extra delay): 0 = during start-up
+    # (captures the simulator must have taken, then a random extra delay, captures taken while down)
     kill_after = [
-        (0, rng.uniform(0.3, 1.5)),
-        (3, rng.uniform(0.0, 0.4)),
-        (9, rng.uniform(0.0, 0.4)),
-        (12, rng.uniform(0.0, 0.4)),
+        (0, rng.uniform(0.3, 1.5), 0),
+        (3, rng.uniform(0.0, 0.4), 2),
+        (9, rng.uniform(0.0, 0.4), 0),
+        (12, rng.uniform(0.0, 0.4), 0),
     ]
     kills = 0
     # slower than the other tests, so that a restarted executor (about 2 s) finds the vehicle flying
-    with simulator_for(survey, speed=8.0) as sim:
+    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
-        for captures, extra in kill_after:
+        for captures, extra, while_down in kill_after:
             process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             deadline = time.monotonic() + 60
             while (
@@ -259,15 +297,21 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
                 os.kill(process.pid, signal.SIGKILL)
                 kills += 1
             process.wait()
+            down_from = len(truth_captures(sim))
+            while len(truth_captures(sim)) < down_from + while_down and time.monotonic() < deadline:
+                time.sleep(0.02)
             if (run_dir / "journal.sqlite").exists():  # killed before it existed: start again
                 command = fly_command(None, sim, run_dir, "--resume", str(run_dir))
         done = subprocess.run(command, capture_output=True, text=True, timeout=150)
         assert done.returncode == 0, done.stderr[-2000:]
         assert kills >= 3
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
         with Journal.open(run_dir) as journal:
             resumed = [d for _, _, d in journal.events("resume")]
+            asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
+            tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
         assert any(d["vehicle"] == "in the air" for d in resumed), resumed
+        assert len(asked) >= 2 and asked <= tagged, (asked, tagged)  # recovered, not re-flown
     db = sqlite3.connect(run_dir / "journal.sqlite")
     assert db.execute("SELECT COUNT(*), COUNT(DISTINCT photo_id) FROM geotags").fetchone() == (16, 16)
     db.close()
