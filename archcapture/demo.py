@@ -213,6 +213,40 @@ def plan_demo_survey(site_file: Path, plan_dir: Path) -> tuple[Survey, Any]:
 # --------------------------------------------------------------------------------------------
 # The simulator process and its true state
 # --------------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Conditions:
+    """The weather of a demo flight: GNSS error drifting about ``gps_noise_m`` and a wind with gusts.
+
+    The demo flies in realistic conditions by default (issue 10): a survey that only works with a
+    perfect position and still air is not shown working.
+    """
+
+    gps_noise_m: float = 0.0
+    wind_ne_m_s: tuple[float, float] = (0.0, 0.0)
+
+    def simulator_args(self) -> list[str]:
+        """The simulator's options for these conditions."""
+        return [
+            "--gps-noise-m",
+            f"{self.gps_noise_m:g}",
+            "--wind",
+            f"{self.wind_ne_m_s[0]:g},{self.wind_ne_m_s[1]:g}",
+        ]
+
+    def describe(self) -> str:
+        """One line for the console and the report."""
+        if self.gps_noise_m == 0 and self.wind_ne_m_s == (0.0, 0.0):
+            return "ideal conditions (no GNSS error, no wind)"
+        north, east = self.wind_ne_m_s
+        return (
+            f"GNSS error drifting about {self.gps_noise_m:g} m (Gauss-Markov, EKF-like), wind "
+            f"{math.hypot(north, east):.1f} m/s (N {north:g}, E {east:g}) with gusts"
+        )
+
+
+DEFAULT_CONDITIONS = Conditions(gps_noise_m=2.0, wind_ne_m_s=(4.0, 3.0))
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
     """A port the OS says is free right now (UDP by default)."""
     with socket.socket(socket.AF_INET, kind) as sock:
@@ -258,7 +292,13 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 @contextmanager
 def running_simulator(
-    out_dir: Path, *, speed: float, battery_s: float, home: tuple[float, float, float], seed: int = 0
+    out_dir: Path,
+    *,
+    speed: float,
+    battery_s: float,
+    home: tuple[float, float, float],
+    seed: int = 0,
+    conditions: Conditions | None = None,
 ) -> Iterator[SimulatorHandle]:
     """Start ``python -m simulator`` on free ports, wait until it is ready, stop it afterwards."""
     api_port, control_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_STREAM)
@@ -289,6 +329,7 @@ def running_simulator(
         # it PREFLIGHT_DISARM_S long in wall time, as an operator at 1x would have it.
         "--param",
         f"COM_DISARM_PRFLT={PREFLIGHT_DISARM_S * speed:g}",
+        *(conditions or Conditions()).simulator_args(),
     ]
     with log_path.open("wb") as log:
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -823,6 +864,7 @@ def write_demo_report(
     speed: float,
     wall_s: float,
     site_file: Path,
+    conditions: Conditions | None = None,
 ) -> tuple[Path, tuple[Path, ...], list[PhotoResult]]:
     """``report.md`` and its pictures from the survey, the geotags and the true track."""
     import matplotlib
@@ -859,6 +901,7 @@ def write_demo_report(
             speed=speed,
             wall_s=wall_s,
             site_file=site_file,
+            conditions=conditions or Conditions(),
         ),
         encoding="utf-8",
     )
@@ -876,6 +919,7 @@ def _report_markdown(
     speed: float,
     wall_s: float,
     site_file: Path,
+    conditions: Conditions,
 ) -> str:
     planned = len(survey.photo_ids)
     errors = sorted(p.error_m for p in photos)
@@ -883,7 +927,9 @@ def _report_markdown(
         f"# archcapture demo: {survey.name}",
         "",
         f"Site file `{site_file}`, planned, split into batteries and flown in the built-in simulator at "
-        f"{speed:g}x speed-up in {wall_s:.0f} s wall time ({datetime.now(UTC):%Y-%m-%d %H:%M} UTC).",
+        f"{speed:g}x speed-up in {wall_s:.0f} s wall time ({datetime.now(UTC):%Y-%m-%d %H:%M} UTC), "
+        f"in {conditions.describe()}. The flown coverage below is that of the photos taken in "
+        "these conditions, at the positions and views the camera reported.",
         "",
         "| | |",
         "|---|---|",
@@ -974,6 +1020,7 @@ def run_demo(
     speed: float = DEFAULT_SPEED,
     keep_going: bool = False,
     seed: int = 0,
+    conditions: Conditions = DEFAULT_CONDITIONS,
 ) -> DemoResult:
     """Plan, fly and report one example site; every started process is stopped before returning."""
     if not (math.isfinite(speed) and 1.0 <= speed <= 200.0):
@@ -1000,9 +1047,18 @@ def run_demo(
     samples: list[TrackSample] = []
     try:
         with running_simulator(
-            out, speed=speed, battery_s=survey.drone.flight_time_s, home=home, seed=seed
+            out,
+            speed=speed,
+            battery_s=survey.drone.flight_time_s,
+            home=home,
+            seed=seed,
+            conditions=conditions,
         ) as sim:
-            print(f"demo: simulator up (api port {sim.api_port}, {speed:g}x), flying ...", flush=True)
+            print(
+                f"demo: simulator up (api port {sim.api_port}, {speed:g}x), flying in "
+                f"{conditions.describe()} ...",
+                flush=True,
+            )
             with TrackRecorder(sim.control_port, out / "track.jsonl") as recorder:
                 try:
                     code = fly_survey(
@@ -1024,6 +1080,7 @@ def run_demo(
         speed=speed,
         wall_s=time.monotonic() - started,
         site_file=site_file,
+        conditions=conditions,
     )
     taken = {p.photo_id for p in photos}
     missing = tuple(pid for pid in survey.photo_ids if pid not in taken)
@@ -1078,9 +1135,31 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _conditions(args: argparse.Namespace) -> Conditions:
+    wind = args.wind
+    if wind is None:
+        return Conditions(gps_noise_m=args.gps_noise_m, wind_ne_m_s=DEFAULT_CONDITIONS.wind_ne_m_s)
+    try:
+        north, east = (float(v) for v in wind.split(","))
+    except ValueError:
+        raise InputError(f"must be NORTH,EAST in m/s, got {wind!r}", field="--wind") from None
+    if not (math.isfinite(north) and math.isfinite(east)) or math.hypot(north, east) > 15.0:
+        raise InputError("must be finite and at most 15 m/s", field="--wind")
+    return Conditions(gps_noise_m=args.gps_noise_m, wind_ne_m_s=(north, east))
+
+
 def _demo(args: argparse.Namespace) -> int:
     with _sigterm_as_interrupt():
-        result = run_demo(args.site, args.out, speed=args.speed, keep_going=args.keep_going, seed=args.seed)
+        if not (math.isfinite(args.gps_noise_m) and 0.0 <= args.gps_noise_m <= 10.0):
+            raise InputError("must be between 0 and 10 m", field="--gps-noise-m")
+        result = run_demo(
+            args.site,
+            args.out,
+            speed=args.speed,
+            keep_going=args.keep_going,
+            seed=args.seed,
+            conditions=_conditions(args),
+        )
     _print_result(result)
     if result.failure is not None:
         raise FlightError(result.failure)
@@ -1129,4 +1208,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="write the report of what was flown even when the simulator or a flight fails",
     )
     parser.add_argument("--seed", type=int, default=0, help="simulator seed (default 0)")
+    parser.add_argument(
+        "--gps-noise-m",
+        type=float,
+        default=DEFAULT_CONDITIONS.gps_noise_m,
+        help="GNSS error of the simulated vehicle in metres, drifting "
+        f"(default {DEFAULT_CONDITIONS.gps_noise_m:g}; 0 = ideal)",
+    )
+    parser.add_argument(
+        "--wind",
+        metavar="N,E",
+        default=None,
+        help="mean wind in m/s blowing towards north,east, with gusts (default "
+        f"{DEFAULT_CONDITIONS.wind_ne_m_s[0]:g},{DEFAULT_CONDITIONS.wind_ne_m_s[1]:g}; 0,0 = still air)",
+    )
     parser.set_defaults(func=_demo)

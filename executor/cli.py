@@ -46,6 +46,9 @@ def _common(parser: argparse.ArgumentParser) -> None:
         help="continue after each battery swap without waiting for an operator",
     )
     parser.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
+    parser.add_argument(
+        "-v", "--verbose", action="store_true", help="show libmavsdk's debug lines too (--log-level debug)"
+    )
 
 
 def _settings(args: argparse.Namespace, **extra: object) -> ExecutorSettings:
@@ -58,7 +61,7 @@ def _settings(args: argparse.Namespace, **extra: object) -> ExecutorSettings:
         control_socket=args.control_socket,
         camera_miss=args.camera_miss,
         auto_continue=args.auto_continue,
-        log_level=args.log_level,
+        log_level="debug" if getattr(args, "verbose", False) else args.log_level,
         **extra,
     )
 

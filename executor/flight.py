@@ -52,6 +52,7 @@ from executor.geotags import (
 )
 from executor.journal import Journal
 from executor.link import Capture, Link, PxMode, Reached, Snapshot
+from executor.mavsdk_log import EXPECTED_REFUSALS
 from executor.messages import Progress
 from executor.preflight import check_vehicle_limits, read_vehicle_limits, run_preflight
 from executor.timing import leg_time_s, remaining_time_s
@@ -217,6 +218,7 @@ class FlightRunner:
         number: int | None = None,
         attach_phase: Phase | None = None,
         photos_total: int | None = None,
+        flights_total: int | None = None,
     ) -> None:
         self.link, self.journal, self.hub, self.survey, self.flight = link, journal, hub, survey, flight
         self.raw = raw
@@ -224,6 +226,7 @@ class FlightRunner:
         self.number = number
         self.attach_phase = attach_phase
         self.photos_total = photos_total if photos_total is not None else len(survey.photo_ids)
+        self.flights_total = flights_total
         self.phase = Phase.PREFLIGHT
         self.outcome = "completed"
         self._track = _Track()
@@ -647,7 +650,10 @@ class FlightRunner:
             except FlightError as exc:
                 last = exc.message
                 self.journal.record_event("start_rejected", {"attempt": attempt, "error": last})
-                log.warning("%s attempt %d: %s", what, attempt, last)
+                if EXPECTED_REFUSALS.search(last):  # PX4 not ready right after an upload: expected
+                    log.info("%s: the autopilot is not ready yet (%s); retrying", what, last)
+                else:
+                    log.warning("%s attempt %d: %s", what, attempt, last)
                 await asyncio.sleep(0.1 * 2 ** (attempt - 1))
         raise FlightError(f"flight {self.number}: {what} failed {self.options.start_attempts} times: {last}")
 
@@ -1130,6 +1136,7 @@ class FlightRunner:
                 photos_total=self.photos_total,
                 flight_photos_done=len(done & self._flight_photo_ids),
                 flight_photos_total=len(self._flight_photo_ids),
+                flights_total=self.flights_total,
                 eta_s=round(rest, 1),
             ),
         )

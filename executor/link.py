@@ -33,6 +33,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from executor.geotags import quaternion_to_euler_deg
+from executor.mavsdk_log import route_mavsdk_log
 from missions.errors import FlightError, InputError
 
 __all__ = ["Capture", "Link", "PxMode", "Reached", "Snapshot", "decode_px4_mode"]
@@ -203,6 +204,7 @@ class Link:
 
     # -- lifecycle -------------------------------------------------------------------------
     async def __aenter__(self) -> Link:
+        route_mavsdk_log()  # libmavsdk's lines through logging, not its own colour-coded stdout
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(config)
         try:

@@ -113,6 +113,7 @@ class Progress(_Wire):
     photos_total: int
     flight_photos_done: int = 0
     flight_photos_total: int = 0
+    flights_total: int | None = None  # flights flown plus those the re-split still plans
     eta_s: float | None = None
     utc: str = Field(default_factory=utc_now)
 

@@ -181,6 +181,7 @@ class SurveyRunner:
                 if self.journal.flight_count() > 0 or not self._battery_ok(link, flight):
                     await self._swap_wait(link, flight, remaining=len(flights))
                 before = self._progress_mark()
+                self._flights_total = self.journal.flight_count() + len(flights)
                 outcome = await self._fly(link, flight)
                 stalled = stalled + 1 if self._progress_mark() == before else 0
                 if stalled >= MAX_FLIGHTS_WITHOUT_PROGRESS:
@@ -254,6 +255,7 @@ class SurveyRunner:
             options=self.options,
             number=attach[0] if attach else None,
             attach_phase=attach[2] if attach else None,
+            flights_total=getattr(self, "_flights_total", None),
         )
         self._status(runner.phase.value)
         try:

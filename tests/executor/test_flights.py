@@ -525,71 +525,76 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
         assert_one_good_geotag_per_photo(survey, run_dir, sim)
 
 
-def test_serve_flies_a_survey_on_start(tmp_path: Path) -> None:
-    """The daemon: a survey dropped in the missions folder flies on a 'start' from the control socket."""
+def _start_serve(missions: Path, runs: Path, sim: RunningSimulator) -> subprocess.Popen[str]:
+    command = [sys.executable, "-m", "archcapture", "serve", "--missions", str(missions), "--runs", str(runs)]
+    return subprocess.Popen(
+        [*command, "--connect", sim.connection_url, "--auto-continue"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _control(sock: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "-m", "archcapture", "control", args[0], "--socket", str(sock), *args[1:]]
+    return subprocess.run(command, capture_output=True, text=True, timeout=20)
+
+
+def _wait_idle(sock: Path, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not sock.exists() or '"phase":"idle"' not in _control(sock, "status").stdout:
+        assert time.monotonic() < deadline, "the daemon never became idle"
+        time.sleep(0.2)
+
+
+def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path) -> None:
+    """The daemon: a survey dropped in the missions folder flies on a 'start' from the control
+    socket; killed with -9 mid-flight and started again, 'start' re-attaches to the flight in the
+    air and finishes it (every photo once, in GNSS drift and gusts); SIGTERM stops it at once."""
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     missions, runs = tmp_path / "missions", tmp_path / "runs"
     missions.mkdir()
     sock = runs / "control.sock"
-    with simulator_for(survey) as sim:
-        serve = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "archcapture",
-                "serve",
-                "--missions",
-                str(missions),
-                "--runs",
-                str(runs),
-                "--connect",
-                sim.connection_url,
-                "--auto-continue",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+    # slow enough that the restarted daemon (a few seconds) finds the vehicle still flying
+    with simulator_for(survey, speed=4.0, **realistic(NOISE_M, seed=3)) as sim:
+        serve = _start_serve(missions, runs, sim)
         try:
-            deadline = time.monotonic() + 30
-            while not sock.exists() and time.monotonic() < deadline:
-                time.sleep(0.1)
-            ctl = [sys.executable, "-m", "archcapture", "control", "--socket", str(sock)]
-            status = [*ctl[:4], "status", *ctl[4:]]
-            while (
-                '"phase":"idle"'
-                not in subprocess.run(status, capture_output=True, text=True, timeout=20).stdout
-            ):
-                assert time.monotonic() < deadline, "the daemon never became idle"
-                time.sleep(0.2)
-            refused = subprocess.run(
-                [*ctl[:4], "start", *ctl[4:], "--survey", "nope.json"],
-                capture_output=True,
-                text=True,
-                timeout=20,
-            )
+            _wait_idle(sock)
+            refused = _control(sock, "start", "--survey", "nope.json")
             assert refused.returncode == 1 and "no survey" in refused.stdout
             write_survey(missions, survey)
-            started = subprocess.run(
-                [*ctl[:4], "start", *ctl[4:], "--survey", "survey.json"],
-                capture_output=True,
-                text=True,
-                timeout=20,
-            )
+            started = _control(sock, "start", "--survey", "survey.json")
             assert started.returncode == 0, started.stdout
+            deadline = time.monotonic() + 60
+            while len(truth_captures(sim)) < 2 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            os.kill(serve.pid, signal.SIGKILL)  # mid-flight
+            serve.wait(10)
+            if serve.stderr:
+                serve.stderr.close()
+            assert sim.state()["armed"], "the vehicle should still be flying"
+            serve = _start_serve(missions, runs, sim)
+            _wait_idle(sock)
+            assert _control(sock, "start", "--survey", "survey.json").returncode == 0
             deadline = time.monotonic() + 90
             while not list(runs.glob("survey-*/COMPLETE")) and time.monotonic() < deadline:
                 time.sleep(0.2)
-            run_dir = next(runs.glob("survey-*"))
-            assert (run_dir / "COMPLETE").exists()
-            assert_one_good_geotag_per_photo(survey, run_dir, sim)
+            run_dirs = list(runs.glob("survey-*"))
+            assert len(run_dirs) == 1 and (run_dirs[0] / "COMPLETE").exists()  # resumed, not restarted
+            assert_one_good_geotag_per_photo(survey, run_dirs[0], sim, NOISE_M)
+            with Journal.open(run_dirs[0]) as journal:
+                resumed = [d for _, _, d in journal.events("resume")]
+            assert any(d["vehicle"] == "in the air" for d in resumed), resumed
         finally:
+            stopped = time.monotonic()
             serve.send_signal(signal.SIGTERM)
             code = serve.wait(20)
+            stop_s = time.monotonic() - stopped
             stderr = serve.stderr.read() if serve.stderr else ""
             if serve.stderr:
                 serve.stderr.close()
         assert code == 0, stderr
+        assert stop_s < 5.0, f"SIGTERM took {stop_s:.1f} s"
         assert "Traceback" not in stderr
 
 

@@ -14,12 +14,12 @@ import executor
 from executor.abort import remainder_items, safe_home_items
 from executor.control import Hub
 from executor.flight import Inputs, Phase, select_phase
-from executor.timing import remaining_time_s
 from executor.geotags import Geotag, export_all, geo_txt_lines, quaternion_to_euler_deg
 from executor.journal import Journal
 from executor.link import PxMode, Snapshot, decode_px4_mode
 from executor.preflight import check_battery, check_fence_and_altitude, check_vehicle
 from executor.settings import load_settings
+from executor.timing import remaining_time_s
 from executor.upload import items_match, to_mavsdk
 from missions.errors import FlightError, InputError, SafetyError, SurveyFileError
 from missions.mavlink_items import Command, flight_items
@@ -303,12 +303,74 @@ def test_docstring_examples_run() -> None:
     import doctest
     import importlib
 
-    for name in ("abort", "control", "flight", "geotags", "journal", "link", "messages", "settings", "api"):
+    names = (
+        "abort",
+        "attribution",
+        "control",
+        "flight",
+        "geotags",
+        "journal",
+        "link",
+        "mavsdk_log",
+        "messages",
+        "settings",
+        "api",
+        "watchdog",
+    )
+    for name in names:
         module = importlib.import_module(f"executor.{name}")
         result = doctest.testmod(module)
         assert result.failed == 0, name
-        if name in ("abort", "flight", "link", "geotags"):
+        if name in ("abort", "attribution", "flight", "link", "geotags", "mavsdk_log", "watchdog"):
             assert result.attempted > 0, name
+
+
+def test_captures_go_to_the_photo_by_sequence_and_3d_view_not_horizontal_distance() -> None:
+    """PX4 run 3: wall layers share x and y; REACHED names the capture item after the hold; a
+    capture may come just before or after that report. Each capture must find its own layer's pose."""
+    from executor.attribution import CaptureView, match_capture, photo_slots
+    from missions.mavlink_items import Command, RawItem
+
+    raw: list[RawItem] = []
+    layers = (4.5, 5.9)
+    for z in layers:  # two layers, same x/y, one heading each
+        for k, heading in enumerate((30.0, 120.0)):
+            pid = f"z{z}-p{k}"
+            lat = 47.0 + k * 0.00003
+            raw.append(
+                RawItem(
+                    seq=len(raw),
+                    frame=6,
+                    command=Command.NAV_WAYPOINT,
+                    x=lat,
+                    y=8.0,
+                    z=z,
+                    param1=1.0,
+                    param2=2.0,
+                    param4=heading,
+                    photo_id=pid,
+                )
+            )
+            raw.append(RawItem(seq=len(raw), frame=2, command=Command.IMAGE_START_CAPTURE, photo_id=pid))
+    slots = photo_slots(raw)
+    captured: set[str] = set()
+    done = -1
+    for slot in slots:
+        # 1.1 m below the pose (PX4 SITL: +-1.2 m), 1.5 m off, 10 deg off heading: still this pose
+        view = CaptureView(
+            slot.latitude_deg + 1.3e-5,
+            slot.longitude_deg,
+            slot.relative_altitude_m - 0.6,
+            (slot.camera_yaw_deg or 0.0) + 10.0,
+        )
+        got = match_capture(slots, view, done_seq=done, captured=captured, pending=set())  # before REACHED
+        assert got is not None and got.photo_id == slot.photo_id
+        captured.add(got.photo_id)
+        done = slot.capture_seq  # REACHED for the capture item after the hold
+        again = match_capture(slots, view, done_seq=done, captured=captured, pending=set())  # a re-trigger
+        assert again is not None and again.photo_id == slot.photo_id
+    far = CaptureView(47.001, 8.0, 4.5, 30.0)
+    assert match_capture(slots, far, done_seq=-1, captured=set(), pending=set()) is None
 
 
 def _cli(*args: str, env: dict[str, str] | None = None) -> tuple[int, str]:
