@@ -109,13 +109,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="e.g. deny:cmd=176,count=1")
     p.add_argument("--ready-s", type=float, default=3.0, help="simulated seconds until GPS fix and home")
-    p.add_argument("--gps-noise-m", type=float, default=0.0, help="std-dev of reported position noise")
+    p.add_argument(
+        "--gps-noise-m",
+        type=float,
+        default=0.0,
+        help="RMS of the drifting GNSS position error (Gauss-Markov, 60 s), metres",
+    )
     p.add_argument(
         "--wind",
         type=_wind,
         default=(0.0, 0.0),
         metavar="NORTH,EAST",
-        help="steady wind (m/s, blowing towards) that pushes the vehicle off track",
+        help="mean wind (m/s, blowing towards) with gusts, pushing the vehicle off track",
     )
     p.add_argument(
         "--upload-window-s",

@@ -127,6 +127,23 @@ def test_several_batteries_were_flown(demo_run: tuple[Path, int, str]) -> None:
     assert (out / "run" / "journal.sqlite").stat().st_size > 0
 
 
+def test_the_demo_flies_in_gnss_drift_and_gusts_and_its_console_is_readable(
+    demo_run: tuple[Path, int, str],
+) -> None:
+    """Issue 10: the demo flies in realistic conditions and says so; issue 12: no libmavsdk debug
+    lines on the console by default, the autopilot's messages readable, progress as plain lines
+    when the output is not a terminal."""
+    out, code, output = demo_run
+    assert code == 0, output[-3000:]
+    assert "GNSS error drifting about 2 m" in output and "with gusts" in output
+    assert "GNSS error drifting about 2 m" in (out / "report.md").read_text()
+    assert "|Debug]" not in output and "\x1b[" not in output
+    assert "autopilot: Takeoff detected" in output
+    assert "progress: photo" in output
+    sim_args = (out / "simulator.log").read_text(errors="replace")
+    assert "simulator ready" in sim_args
+
+
 def test_report_and_pictures_are_written(demo_run: tuple[Path, int, str]) -> None:
     out, code, output = demo_run
     assert code == 0, output[-3000:]
@@ -177,6 +194,8 @@ def test_an_interrupted_demo_stops_everything(tmp_path: Path) -> None:
         (["--site", "no-such-site"], "--site"),
         (["--site", "synthetic-box", "--speed", "0"], "--speed"),
         (["--site", "synthetic-box", "--speed", "nan"], "--speed"),
+        (["--site", "synthetic-box", "--wind", "north"], "--wind"),
+        (["--site", "synthetic-box", "--gps-noise-m", "-1"], "--gps-noise-m"),
     ],
 )
 def test_bad_demo_input_is_one_line_exit_2(args: list[str], field: str, tmp_path: Path) -> None:
