@@ -2,7 +2,7 @@
 # daemon ("archcapture serve") flying the surveys dropped into ./missions, and a vehicle.
 #
 #   mkdir -p missions runs
-#   docker compose up                   # vehicle = PX4 SITL (jonasvautherin/px4-gazebo-headless)
+#   docker compose up                   # vehicle = PX4 SITL 1.17.0-alpha1 (02e73e3b6f), SIH quadrotor (deploy/px4)
 #   COMPOSE_PROFILES=sim docker compose up   # vehicle = archcapture's built-in simulator (no SITL image)
 #
 # ".env" sets COMPOSE_PROFILES=px4 by default; a COMPOSE_PROFILES in the shell wins over it.
@@ -13,6 +13,8 @@
 # PX4 SITL sends its MAVLink API link (UDP 14540) to the host given as its argument: here the
 # executor's fixed address on the "archcapture" network, where "serve" listens with
 # udpin://0.0.0.0:14540. The built-in simulator does the same with --host/--api-port.
+# Both vehicles start at ARCHCAPTURE_HOME_LAT/LON/ALT: set them to the survey's take-off point
+# (docs/deployment.md prints it from survey.json); the default is the demo site's take-off.
 
 name: archcapture
 
@@ -88,7 +90,7 @@ services:
       - "${ARCHCAPTURE_VEHICLE_ID:-drone1}"
     environment:
       ARCHCAPTURE_LOG_LEVEL: "${ARCHCAPTURE_LOG_LEVEL:-info}"
-      # PX4 SITL with Gazebo takes a minute or two to boot: wait that long for the autopilot.
+      # PX4 SITL (SIH) answers within seconds; the first start of a fresh image takes longer.
       ARCHCAPTURE_CONNECT_TIMEOUT_S: "300"
     volumes:
       - type: bind
@@ -117,7 +119,14 @@ services:
 
   px4:
     profiles: ["px4"]
-    image: jonasvautherin/px4-gazebo-headless:1.14.2
+    # PX4 main at the commit the survey was flown on (v1.17.0-alpha1-755-g02e73e3b6f), SIH quadrotor,
+    # airframe 10040, lockstep, real time: built from source by deploy/px4/Dockerfile.
+    build:
+      context: ./deploy/px4
+      dockerfile: Dockerfile
+      args:
+        PX4_REF: "02e73e3b6f"
+    image: archcapture/px4-sitl-sih:1.17.0-alpha1-02e73e3b6f
     restart: unless-stopped
     # Arguments of the image's entrypoint: the host that receives the MAVLink API link on UDP 14540.
     command: ["172.30.40.10"]
@@ -127,12 +136,13 @@ services:
       PX4_HOME_LON: "${ARCHCAPTURE_HOME_LON:-24.935638}"
       PX4_HOME_ALT: "${ARCHCAPTURE_HOME_ALT:-15.0}"
       # What the survey needs of PX4 (the capture in FINDINGS used the same): the camera trigger
-      # driven by the mission over MAVLink, gimbal protocol v2 in, AUX output. PX4 SITL applies
-      # PX4_PARAM_<NAME> variables at start-up (recent releases; else set them once in QGC).
+      # driven by the mission over MAVLink, gimbal protocol v2 in, AUX output. PX4 main applies
+      # PX4_PARAM_<NAME> variables at start-up; SIH's battery lasts the survey's flight time.
       PX4_PARAM_TRIG_MODE: "4"
       PX4_PARAM_TRIG_INTERFACE: "3"
       PX4_PARAM_MNT_MODE_IN: "4"
       PX4_PARAM_MNT_MODE_OUT: "0"
+      PX4_PARAM_SIM_BAT_DRAIN: "${ARCHCAPTURE_BATTERY_S:-1200}"
     depends_on:
       executor:
         condition: service_started

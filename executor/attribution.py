@@ -4,9 +4,14 @@ Why this way (PX4 SITL, run 3): PX4 reports MISSION_ITEM_REACHED for the IMAGE_S
 after a photo waypoint's hold, never for the waypoint, and a capture may arrive just before or just
 after that report. Wall layers share x and y, so the nearest pose by horizontal distance is often a
 pose of another layer; and GNSS error drifts by metres, so "the capture is within 3 m of the pose"
-proves nothing either. The sequence narrows a capture to the photo whose capture item was done
-last and the one due next (plus any whose capture is still awaited); of those, the one nearest in
-3-D, heading and pitch taken into account, is the capture's pose, if it is near enough at all.
+proves nothing either; two poses may even share a position and differ by 10 deg of heading, which
+PX4 (accepting any heading within MIS_YAW_ERR) does not turn for. So the sequence decides: a
+capture is the photo whose capture item was done last if that one has no capture yet, else the
+next photo in flying order without a capture (a capture may arrive just before its REACHED, and
+two REACHED may come as one when holds are short). Only the first photo of an upload resumed in
+the air may be shot twice (PX4 re-triggers it on resume, before the hold): ``double_ok``.
+The 3-D position and view only check it: a capture too far from that photo goes to the nearest
+of the candidates and the photos whose capture is still awaited, if any is near enough.
 
 >>> from missions.mavlink_items import RawItem
 >>> def wp(seq, pid, z): return RawItem(seq=seq, frame=6, command=16, x=47.0, y=8.0, z=z, photo_id=pid,
@@ -17,8 +22,10 @@ last and the one due next (plus any whose capture is still awaited); of those, t
 >>> here = CaptureView(47.0, 8.0, 5.9, 90.0)
 >>> match_capture(photos, here, done_seq=1, captured={"low"}, pending=set()).photo_id  # due next: high
 'high'
->>> match_capture(photos, CaptureView(47.0, 8.0, 4.6, 90.0), done_seq=1, captured={"low"},
-...               pending=set()).photo_id     # a second shot at the low pose stays the low pose's
+>>> match_capture(photos, here, done_seq=-1, captured={"low"}, pending=set()).photo_id  # REACHED missed
+'high'
+>>> match_capture(photos, CaptureView(47.0, 8.0, 4.6, 90.0), done_seq=-1, captured={"low"},
+...               pending=set(), double_ok="low").photo_id   # PX4's re-trigger on resume
 'low'
 """
 
@@ -124,25 +131,28 @@ def match_capture(
     done_seq: int,
     captured: Collection[str],
     pending: Collection[str],
+    double_ok: str | None = None,
 ) -> PhotoSlot | None:
     """The photo a live capture belongs to.
 
     ``done_seq`` is the last item PX4 reported done in this upload; ``captured`` the photos of this
     upload that already have a capture; ``pending`` those whose capture item is done but whose
-    capture has not arrived. Candidates: the photo done last, the photo due next, and the pending
-    ones; the nearest wins, ties going to the one not yet captured, then to flying order.
+    capture has not arrived. The sequence's choice stands if its 3-D view is plausible; else the
+    nearest plausible of the photo done last, the photo due next and the pending ones.
     """
     done = [s for s in slots if s.capture_seq <= done_seq]
     due = [s for s in slots if s.capture_seq > done_seq]
+    last = done[-1] if done else None
+    if last is not None and last.photo_id not in captured:
+        expected: PhotoSlot | None = last
+    elif due and due[0].photo_id == double_ok:
+        expected = due[0]
+    else:
+        expected = next((s for s in due if s.photo_id not in captured), last)
+    if expected is not None and _score(expected, view) <= MAX_SCORE:
+        return expected
     candidates = {s.photo_id: s for s in slots if s.photo_id in pending}
-    if done:
-        candidates.setdefault(done[-1].photo_id, done[-1])
-    if due:
-        candidates.setdefault(due[0].photo_id, due[0])
-    scored = sorted(
-        ((_score(s, view), s.photo_id in captured, s.capture_seq, s) for s in candidates.values()),
-        key=lambda t: t[:3],
-    )
-    if not scored or scored[0][0] > MAX_SCORE:
-        return None
-    return scored[0][3]
+    for slot in (last, due[0] if due else None):
+        if slot is not None:
+            candidates.setdefault(slot.photo_id, slot)
+    return nearest_photo(list(candidates.values()), view)

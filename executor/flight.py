@@ -200,6 +200,7 @@ class _Track:
     captured: set[str] = field(default_factory=set)
     uploaded_t: float = 0.0
     mission_id: int = 0  # PX4's id of this upload, from the first MISSION_CURRENT after it
+    double_ok: str | None = None  # the first photo of an upload resumed in the air (PX4 re-triggers it)
 
 
 class FlightRunner:
@@ -559,7 +560,9 @@ class FlightRunner:
         self._drain_events()  # captures that came in meanwhile belong to the old upload's photos
         self.raw = items
         self._slots = photo_slots(items)
-        self._track = _Track(uploaded_t=time.monotonic())
+        resumed = what.startswith(("remainder", "retake"))
+        first = self._slots[0].photo_id if resumed and self._slots else None
+        self._track = _Track(uploaded_t=time.monotonic(), double_ok=first)
         self._stall.reset()
         self.link.drain()
         self.journal.record_event(
@@ -930,6 +933,7 @@ class FlightRunner:
             done_seq=self._track.last_reached,
             captured=self._track.captured,
             pending=set(self._track.watches),
+            double_ok=self._track.double_ok,
         )
 
     def _on_capture(self, cap: Capture) -> None:
@@ -942,6 +946,8 @@ class FlightRunner:
             self.journal.record_event("capture_unmatched", {"index": index, "fields": cap.fields})
             return
         photo_id = slot.photo_id
+        if photo_id in self._track.captured and photo_id == self._track.double_ok:
+            self._track.double_ok = None  # one re-trigger only
         self._track.captured.add(photo_id)
         self._track.watches.pop(photo_id, None)
         if photo_id in self.journal.geotagged_ids():
@@ -987,6 +993,20 @@ class FlightRunner:
         ):
             self._retake_queue.append(photo_id)
 
+    def _retake_items(self, slot: PhotoSlot) -> list[RawItem]:
+        """The mission from the missed photo's waypoint on, the photos taken since flown through
+        as plain waypoints (same safe route, no hold, no capture)."""
+        done = self.journal.geotagged_ids()
+        out: list[RawItem] = []
+        for item in remainder_items(self.raw, slot.waypoint_seq):
+            taken = item.photo_id is not None and item.photo_id != slot.photo_id and item.photo_id in done
+            if taken and item.command == Cmd.IMAGE_START_CAPTURE:
+                continue
+            if taken and item.command == Cmd.NAV_WAYPOINT:
+                item = item.model_copy(update={"param1": 0.0, "photo_id": None})
+            out.append(item)
+        return [it.model_copy(update={"seq": i, "current": int(i == 0)}) for i, it in enumerate(out)]
+
     async def _retake_now(self) -> None:
         """Fly back to a missed pose while still near it (pause, upload from its waypoint, go on),
         rather than spend a later battery on it; once per photo and flight."""
@@ -1004,7 +1024,7 @@ class FlightRunner:
             lambda s: s.mode is PxMode.HOLD or not s.link_alive(), timeout_s=10.0, what="HOLD mode"
         )
         self._expect = {PxMode.HOLD, PxMode.MISSION, PxMode.TAKEOFF}
-        await self._upload(remainder_items(self.raw, slot.waypoint_seq), f"retake {photo_id}")
+        await self._upload(self._retake_items(slot), f"retake {photo_id}")
         await self._start_mission("retake")
         self._odd_mode_since = None
         self._autopilot_mode = None

@@ -49,10 +49,19 @@ def test_services_and_profiles(compose: dict[str, Any]) -> None:
 
 def test_images(compose: dict[str, Any]) -> None:
     assert _service(compose, "mosquitto")["image"] == "eclipse-mosquitto:2"
-    px4_image = _service(compose, "px4")["image"]
-    name, _, tag = px4_image.partition(":")
-    assert name == "jonasvautherin/px4-gazebo-headless"
-    assert tag and tag != "latest", "pin the PX4 SITL release"
+    px4 = _service(compose, "px4")
+    name, _, tag = px4["image"].partition(":")
+    assert name == "archcapture/px4-sitl-sih"
+    # The PX4 the survey was flown on (shared/px4-sitl-capture): main at 02e73e3b6f, 1.17.0-alpha1,
+    # not the 1.14 Gazebo image (PX4_PARAM_* came to PX4 main after 1.14 branched).
+    ref = px4["build"]["args"]["PX4_REF"]
+    assert re.fullmatch(r"[0-9a-f]{10,40}", ref) and ref in tag and tag.startswith("1.17")
+    dockerfile = (REPO / px4["build"]["context"] / px4["build"]["dockerfile"]).read_text()
+    assert f"ARG PX4_REF={ref}" in dockerfile
+    assert "PX4_SYS_AUTOSTART=10040" in dockerfile and "PX4_SIMULATOR=sihsim" in dockerfile
+    entrypoint = REPO / px4["build"]["context"] / "px4-sitl-entrypoint.sh"
+    assert "COPY px4-sitl-entrypoint.sh" in dockerfile and entrypoint.is_file()
+    assert subprocess.run(["sh", "-n", str(entrypoint)], check=False).returncode == 0
     build = _service(compose, "executor")["build"]
     assert (REPO / build["context"] / build["dockerfile"]).is_file()
     # The simulator profile runs the same image the executor service builds.
@@ -146,7 +155,7 @@ def test_vehicles_send_to_the_executor(compose: dict[str, Any]) -> None:
     assert all(a in subnet for a in addresses.values())
     assert len(set(addresses.values())) == len(addresses)
     executor_ip = str(addresses["executor"])
-    # px4-gazebo-headless: one argument = the host receiving the API link on UDP 14540.
+    # deploy/px4's entrypoint: one argument = the host receiving the API link on UDP 14540.
     assert _service(compose, "px4")["command"] == [executor_ip]
     sim = _service(compose, "sim")["command"]
     assert sim[0] == "sim"
