@@ -210,10 +210,30 @@ class SurveyRunner:
             self._status(Phase.FAILED.value)
             self.journal.record_event("failed", {"error": exc.one_line()})
             self.hub.event("error", exc.one_line())
+            self._handed_over(link, exc.one_line())
+            raise
+        except asyncio.CancelledError:  # SIGTERM, Ctrl-C: the operator stops the executor
+            self._handed_over(link, "the executor was stopped")
             raise
         finally:
             outputs = export_all(self.journal.geotags(), self.run_dir)
         return self._summary(outputs)
+
+    def _handed_over(self, link: Link, why: str) -> None:
+        """Never leave an armed vehicle without saying so: it is handed over, explicitly."""
+        snap = link.snapshot
+        if not snap.armed:
+            return
+        where = "in the air" if snap.in_air else "on the ground"
+        message = (
+            f"{why} with the vehicle ARMED {where} ({snap.mode.value}): it is handed over to the pilot "
+            "and the autopilot's failsafes; resume the run to take it back"
+        )
+        self.journal.record_event(
+            "handed_over", {"reason": why, "mode": snap.mode.value, "in_air": snap.in_air}
+        )
+        self.hub.event("handed_over", message)
+        log.warning("%s", message)
 
     def _progress_mark(self) -> tuple[int, int]:
         """What a flight can change: photos geotagged and misses recorded (a retake counts)."""

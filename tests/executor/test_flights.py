@@ -264,6 +264,33 @@ async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_p
         assert not journal.events("low_battery")
 
 
+def test_sigterm_mid_flight_stops_at_once_and_hands_the_armed_vehicle_over_explicitly(tmp_path: Path) -> None:
+    """PX4 run 3: serve ignored SIGTERM for 25 s after swap_done, and a run once ended with PX4
+    armed and nobody watching. A stop is quick, and an armed vehicle is handed over out loud."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, speed=4.0) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        deadline = time.monotonic() + 60
+        while len(truth_captures(sim)) < 1 and time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.05)
+        stopped = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=20)
+        took = time.monotonic() - stopped
+        assert sim.state()["armed"]
+    assert took < 5.0, f"SIGTERM took {took:.1f} s"
+    assert "handed over" in output and "ARMED in the air" in output, output[-2000:]
+    with Journal.open(run_dir) as journal:
+        assert [d for _, _, d in journal.events("handed_over") if d.get("in_air")]
+
+
 def test_kill9_and_resume(tmp_path: Path) -> None:
     """kill -9 of the executor at random moments (start-up, mid-flight, during the swap), then
     --resume each time, in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
