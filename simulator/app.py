@@ -110,6 +110,7 @@ class Simulator:
         self.delay: dict[int, tuple[float, int]] = {}
         self._delayed: set[tuple[int, tuple[int, int]]] = set()
         self.scheduled: list[FaultSpec] = []
+        self.upload_drops: list[float] = []  # upload_link_drop faults waiting for the next upload
         self._stop = asyncio.Event()
         self._last_reached = -1
         self._last_mode_key: tuple[object, bool] | None = None
@@ -330,6 +331,10 @@ class Simulator:
         elif kind.startswith("MISSION_"):
             if target_comp in (0, AUTOPILOT_COMPID):
                 self.mission.handle(msg, reply)
+                if kind == "MISSION_COUNT" and int(msg.count) > 0 and self.upload_drops:
+                    seconds = self.upload_drops.pop(0)
+                    self._truth("fault", kind="upload_link_drop", seconds=seconds)
+                    self.apply_fault(FaultSpec("link_drop", {"seconds": seconds}))
         elif kind == "PARAM_REQUEST_READ" and target_comp in (0, AUTOPILOT_COMPID):
             self._param_read(msg, reply)
         elif kind == "PARAM_REQUEST_LIST" and target_comp in (0, AUTOPILOT_COMPID):
@@ -436,6 +441,9 @@ class Simulator:
             self.mission.fail_uploads += int(fault.get("count", 1))
         elif name == "battery_drop":
             self.vehicle.battery.drop_to(fault.get("to", 0.2))
+        elif name == "upload_link_drop":
+            self.upload_drops.append(fault.get("seconds", 3.0))
+            self.upload_drops.extend([fault.get("seconds", 3.0)] * (int(fault.get("count", 1)) - 1))
         elif name == "miss_capture":
             if "index" in fault.args:
                 self.vehicle.camera.miss_indices.add(int(fault.args["index"]))

@@ -8,6 +8,8 @@ Specs are ``NAME:key=value,key=value``:
 * ``deny:cmd=176,count=1`` - answer the next ``count`` COMMAND_LONG/INT ``cmd`` with MAV_RESULT_DENIED;
 * ``delay:cmd=400,seconds=2,count=1`` - hold the ack (and the effect) of a command for wall seconds;
 * ``fail_upload:count=1`` - the next mission upload ends with MAV_MISSION_ERROR;
+* ``upload_link_drop:seconds=3,count=1`` - the link goes down (as ``link_drop``) the moment the next
+  mission upload starts (MISSION_COUNT), in the middle of the transfer;
 * ``battery_drop:at=40,to=0.2`` - the charge falls to ``to`` at simulated second ``at``;
 * ``miss_capture:index=3`` or ``miss_capture:count=1`` - that image (or the next N) is never taken.
 """
@@ -18,7 +20,15 @@ from dataclasses import dataclass, field
 
 __all__ = ["FAULT_NAMES", "FaultError", "FaultSpec", "parse_fault"]
 
-FAULT_NAMES = ("battery_drop", "delay", "deny", "fail_upload", "link_drop", "miss_capture")
+FAULT_NAMES = (
+    "battery_drop",
+    "delay",
+    "deny",
+    "fail_upload",
+    "link_drop",
+    "miss_capture",
+    "upload_link_drop",
+)
 _KEYS = {
     "link_drop": {"at", "seconds"},
     "deny": {"cmd", "command", "count"},
@@ -26,6 +36,7 @@ _KEYS = {
     "fail_upload": {"count"},
     "battery_drop": {"at", "to"},
     "miss_capture": {"index", "count"},
+    "upload_link_drop": {"seconds", "count"},
 }
 
 

@@ -373,6 +373,27 @@ async def test_link_loss_10s_mid_flight(tmp_path: Path) -> None:
 
 
 @run_async
+async def test_link_lost_during_an_upload_is_waited_out_and_the_upload_done_again(tmp_path: Path) -> None:
+    """The link goes down the moment the mission upload starts (mid-transfer): the executor waits,
+    uploads again, verifies it, and flies; nothing is flown from a half-uploaded mission."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, faults=["upload_link_drop:seconds=4"]) as sim:
+        summary = await run_survey(
+            survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
+        )
+        assert summary.complete
+        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        truth = sim.truth()
+    drops = [r for r in truth if r["event"] == "fault" and r.get("kind") == "upload_link_drop"]
+    uploads = [r for r in truth if r["event"] == "mission_upload"]
+    arms = [r for r in truth if r["event"] == "arm"]
+    assert drops and arms and drops[0]["t"] < arms[0]["t"]  # the drop hit the first upload, before arming
+    assert not uploads or uploads[-1]["t"] >= drops[0]["t"]
+
+
+@run_async
 async def test_camera_miss_is_retaken(tmp_path: Path) -> None:
     """A capture the camera never confirms is noticed in flight and retaken at once (pause, back to
     the pose, shoot, go on), not left for a later battery."""
