@@ -112,7 +112,7 @@ class ConsoleListener:
         self.stream = stream or sys.stdout
         self.snapshot = snapshot
         self.live = self.stream.isatty()
-        self._bar: tqdm[None] | None = None  # type: ignore[type-arg]
+        self._bar: tqdm[None] | None = None
         self._last_done = -1
 
     def __call__(self, kind: str, payload: BaseModel) -> None:

@@ -88,8 +88,9 @@ class Phase(StrEnum):
 
 # A vehicle this close to a waypoint (acceptance radius plus GNSS drift) is holding at it.
 _SAME_POSE_M = 4.0
-# MISSION_CURRENT.mission_state of a running mission.
+# MISSION_CURRENT.mission_state of a running and of a finished mission.
 _MISSION_ACTIVE = 3
+_MISSION_COMPLETE = 5
 
 _GATES = {
     Phase.PREFLIGHT: Phase.UPLOADING,
@@ -261,6 +262,8 @@ class FlightRunner:
         self._recovering: set[int] = set()
         self._safe_home_pending = False
         self._return_stalled = False
+        self._was_in_air = attach_phase is not None  # at the last tick with the link up
+        self._lost_in_air = False  # the link went down while the vehicle was flying
 
     # -- the loop ---------------------------------------------------------------------------
     async def run(self) -> str:
@@ -427,6 +430,10 @@ class FlightRunner:
         snap = self.link.snapshot
         if snap.in_air and self.phase in (*_AIRBORNE, Phase.STARTING):
             self._left_ground = True
+        if snap.link_alive():
+            self._was_in_air = snap.in_air
+        elif self._was_in_air:
+            self._lost_in_air = True
         self._note_mission_id(snap)
         if self.phase in _AIRBORNE or self.phase is Phase.STARTING:
             self._drain_events()
@@ -639,8 +646,12 @@ class FlightRunner:
                 sent = time.monotonic()
                 before = self.link.snapshot.mode
                 await self.link.call(what, self.link.mission.start_mission)
+
+                def started_or_refused(s: Snapshot, t0: float = sent, b: PxMode = before) -> bool:
+                    return self._started(s, t0, b) or self.link.last_rejection[0] > t0
+
                 snap = await self.link.wait_for(
-                    lambda s, t0=sent, b=before: self._started(s, t0, b) or self.link.last_rejection[0] > t0,
+                    started_or_refused,
                     timeout_s=self.options.mode_confirm_s,
                     what="fresh evidence of the start (HEARTBEAT, MISSION_CURRENT, in air)",
                     poll_s=0.01,
@@ -799,6 +810,20 @@ class FlightRunner:
     async def _enter_landed(self) -> None:
         self._drain_events()
         self._check_watches(math.inf)
+        snap = self.link.snapshot
+        if self._lost_in_air and not (
+            snap.mode is PxMode.MISSION and snap.mission_state == _MISSION_COMPLETE
+        ):
+            # Lost in the air, found disarmed on the ground with no mission finished: it did not land
+            # by its mission (a restart of the autopilot, a crash, a pilot): say so, re-fly the rest.
+            self.outcome = "interrupted"
+            self.journal.record_event("vehicle_restarted", {"mode": snap.mode.value})
+            self.hub.event(
+                "warning",
+                f"flight {self.number}: the link was lost in the air and the vehicle is back disarmed on "
+                f"the ground in {snap.mode.value} without finishing its mission (a restart or a crash?): "
+                "check it before the next flight; the photos not taken are flown again",
+            )
         if self.number is not None:
             self.journal.end_flight(self.number, self.outcome)
         self.hub.event(

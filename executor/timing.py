@@ -57,11 +57,12 @@ def remaining_time_s(raw: Sequence[RawItem], from_seq: int, snap: Snapshot, surv
     if not rest:
         return 0.0
     frame = LocalFrame(survey.origin.latitude_deg, survey.origin.longitude_deg, survey.origin.altitude_amsl_m)
+    x, y, z = rest[0].x_m, rest[0].y_m, rest[0].z_m
     if snap.has_position:
-        x, y = frame.to_local(snap.latitude_deg, snap.longitude_deg)
-        z = snap.relative_altitude_m if math.isfinite(snap.relative_altitude_m) else rest[0].z_m
-    else:
-        x, y, z = rest[0].x_m, rest[0].y_m, rest[0].z_m
+        east, north = frame.to_local(snap.latitude_deg, snap.longitude_deg)
+        x, y = float(east), float(north)
+        if math.isfinite(snap.relative_altitude_m):
+            z = snap.relative_altitude_m
     heading = snap.heading_deg if math.isfinite(snap.heading_deg) else None
     return estimate_remaining_time_s(
         rest, survey.drone, x_m=float(x), y_m=float(y), z_m=float(z), heading_deg=heading

@@ -441,6 +441,11 @@ class Simulator:
             self.mission.fail_uploads += int(fault.get("count", 1))
         elif name == "battery_drop":
             self.vehicle.battery.drop_to(fault.get("to", 0.2))
+        elif name == "reboot":
+            until = time.monotonic() + fault.get("seconds", 3.0)
+            for link in self.links:
+                link.down_until = until
+            self.vehicle.reboot()
         elif name == "upload_link_drop":
             self.upload_drops.append(fault.get("seconds", 3.0))
             self.upload_drops.extend([fault.get("seconds", 3.0)] * (int(fault.get("count", 1)) - 1))

@@ -8,6 +8,9 @@ Specs are ``NAME:key=value,key=value``:
 * ``deny:cmd=176,count=1`` - answer the next ``count`` COMMAND_LONG/INT ``cmd`` with MAV_RESULT_DENIED;
 * ``delay:cmd=400,seconds=2,count=1`` - hold the ack (and the effect) of a command for wall seconds;
 * ``fail_upload:count=1`` - the next mission upload ends with MAV_MISSION_ERROR;
+* ``reboot:seconds=3`` - the autopilot restarts now (a PX4 SITL process restarted, a brown-out):
+  silent for ``seconds`` of wall time, then back at home on the ground, disarmed, in HOLD, image
+  index from 0 again, the stored mission kept (PX4 keeps it in dataman);
 * ``upload_link_drop:seconds=3,count=1`` - the link goes down (as ``link_drop``) the moment the next
   mission upload starts (MISSION_COUNT), in the middle of the transfer;
 * ``battery_drop:at=40,to=0.2`` - the charge falls to ``to`` at simulated second ``at``;
@@ -37,6 +40,7 @@ _KEYS = {
     "battery_drop": {"at", "to"},
     "miss_capture": {"index", "count"},
     "upload_link_drop": {"seconds", "count"},
+    "reboot": {"at", "seconds"},
 }
 
 

@@ -241,6 +241,28 @@ class Vehicle:
         if self.mode not in (FlightMode.HOLD, FlightMode.MISSION):
             self.set_mode(FlightMode.HOLD, reason="disarm")
 
+    def reboot(self) -> None:
+        """The autopilot restarts: back on the ground at home, disarmed, HOLD, image index 0; the
+        stored mission survives (dataman), its position does not."""
+        self.truth("reboot", was_armed=self.armed)
+        self.armed = False
+        self.landed = True
+        self.tn = self.te = 0.0
+        self.d = 0.0
+        self.vn = self.ve = self.vd = 0.0
+        self.an = self.ae = self.ad = 0.0
+        self.touchdown_at = None
+        self.failsafe_pending = None
+        self.failsafe_active = False
+        self.store.current = 0
+        self.store.started = False
+        self.store.finished = False
+        self.camera.stop()
+        self.camera.image_index = 0
+        self.gimbal.neutral()
+        self.mode = FlightMode.HOLD
+        self.seq_reached = -1
+
     # -- modes ----------------------------------------------------------------------------------
     def mode_unavailable_reason(self, mode: FlightMode) -> str | None:
         """Why PX4 would refuse a mode switch now (TEMPORARILY_REJECTED), or None."""

@@ -394,6 +394,36 @@ async def test_link_lost_during_an_upload_is_waited_out_and_the_upload_done_agai
 
 
 @run_async
+async def test_an_autopilot_restarting_mid_flight_ends_the_flight_as_interrupted_and_the_rest_is_reflown(
+    tmp_path: Path,
+) -> None:
+    """The vehicle reboots in the air (a SITL restart, a brown-out): the link goes silent and the
+    autopilot comes back disarmed at home with its image index at 0. That flight is not 'completed';
+    the photos it did not take are flown in the next one, each exactly once."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey) as sim:
+
+        async def reboot_after_three_photos() -> None:
+            while len(truth_captures(sim)) < 3:
+                await asyncio.sleep(0.05)
+            await asyncio.to_thread(sim.control, {"fault": "reboot", "seconds": 4})
+
+        rebooter = asyncio.create_task(reboot_after_three_photos())
+        summary = await run_survey(
+            survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
+        )
+        await rebooter
+        assert summary.complete and summary.flights == 2
+        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+    with Journal.open(run_dir) as journal:
+        outcomes = [o for _, o in journal.flight_outcomes()]
+        assert outcomes == ["interrupted", "completed"], outcomes
+        assert journal.events("vehicle_restarted")
+
+
+@run_async
 async def test_camera_miss_is_retaken(tmp_path: Path) -> None:
     """A capture the camera never confirms is noticed in flight and retaken at once (pause, back to
     the pose, shoot, go on), not left for a later battery."""
