@@ -572,7 +572,9 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     sock = tmp_path / "ctl.sock"
-    with simulator_for(survey) as sim:
+    # 8x: the abort goes through a fresh 'archcapture control' process (a second or two to start
+    # on a loaded machine), which at 20x would be most of the flight
+    with simulator_for(survey, speed=8.0) as sim:
         flying = asyncio.create_task(
             run_survey(
                 survey_file,
