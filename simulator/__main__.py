@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="mean wind (m/s, blowing towards) with gusts, pushing the vehicle off track",
     )
     p.add_argument(
+        "--armed-lag-s",
+        type=float,
+        default=0.3,
+        help="wall seconds from arming to the heartbeat that shows it (PX4: up to its 1 s heartbeat period)",
+    )
+    p.add_argument(
         "--upload-window-s",
         type=float,
         default=0.5,
@@ -158,6 +164,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         gps_noise_m=args.gps_noise_m,
         wind_ne=args.wind,
         upload_window_s=args.upload_window_s,
+        armed_lag_s=args.armed_lag_s,
         rate_scale=args.rate_scale,
         params=dict(args.param),
     )

@@ -39,7 +39,6 @@ log = logging.getLogger("simulator")
 
 TICK_S = 0.02
 DEFAULT_HOME = (47.397743, 8.545594, 489.6)
-ARMED_HEARTBEAT_LAG_S = 0.3  # wall seconds between arming and the heartbeat that shows it
 
 
 @dataclass
@@ -67,6 +66,7 @@ class SimOptions:
     gps_noise_m: float = 0.0
     wind_ne: tuple[float, float] = (0.0, 0.0)
     upload_window_s: float = 0.5
+    armed_lag_s: float = 0.3  # wall seconds from arming to the heartbeat that shows it
     rate_scale: float = 1.0
     params: dict[str, float] = field(default_factory=dict)
 
@@ -195,12 +195,12 @@ class Simulator:
         if mode_key != self._last_mode_key:
             # An extra HEARTBEAT on a mode change (PX4 waits for the 1 Hz one): at a 30x speed-up one
             # wall second is half a minute of flight, too late for a client that waits on the mode.
-            # Arming shows only ARMED_HEARTBEAT_LAG_S later: PX4's armed flag reaches a client with a
+            # Arming shows only --armed-lag-s later: PX4's armed flag reaches a client with a
             # later heartbeat than the ack, the lag behind run 3's phantom flights ("started" and
             # "landed" in the same second); the lag stays inside PX4's preflight auto-disarm window.
             stream = self.telemetry.streams["HEARTBEAT"]
             only_armed = self._last_mode_key is not None and mode_key[0] == self._last_mode_key[0]
-            stream.next_due = min(stream.next_due, now + ARMED_HEARTBEAT_LAG_S) if only_armed else 0.0
+            stream.next_due = min(stream.next_due, now + self.o.armed_lag_s) if only_armed else 0.0
             self._last_mode_key = mode_key
         for msg in self.telemetry.due(now, on_error=lambda name: log.exception("building %s failed", name)):
             self._broadcast(msg, AUTOPILOT_COMPID)

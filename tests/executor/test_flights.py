@@ -147,6 +147,33 @@ def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
     assert (run_dir / "geotags.csv").read_text().count("\n") == len(tags) + 1
 
 
+def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path) -> None:
+    """PX4 run 3: after 'Mission finished, landed' PX4 stays in MISSION mode, disarmed, and its armed
+    flag shows only with a later heartbeat than the arm ack. A stale MISSION heartbeat once made
+    'flight 2 started' and 'flight 2 landed (completed)' fall in the same second, and the run ended
+    with PX4 armed and taking off, nobody watching. Here PX4's heartbeat lag is a full second and
+    starts are never refused: every flight must really take off, fly and land, and only then count."""
+    survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    lagging = {"armed_lag_s": 1.0, "upload_window_s": 0, "params": {"COM_DISARM_PRFLT": 200}}
+    with simulator_for(survey, **lagging) as sim:
+        done = subprocess.run(
+            fly_command(survey_file, sim, run_dir), capture_output=True, text=True, timeout=150
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        truth = sim.truth()
+        state = sim.state()
+    with Journal.open(run_dir) as journal:
+        outcomes = journal.flight_outcomes()
+        photos = [d["photos"] for _, _, d in journal.events("landed") if "photos" in d]
+    takeoffs = [r for r in truth if r["event"] == "takeoff"]
+    assert len(outcomes) >= 2 and all(o == "completed" for _, o in outcomes), outcomes
+    assert len(takeoffs) == len(outcomes) and all(n > 0 for n in photos), (takeoffs, photos)
+    assert not state["armed"] and state["landed"]  # nobody left flying
+
+
 def test_plan_outside_geofence_refused_before_takeoff(tmp_path: Path) -> None:
     survey = make_survey(fence_half_m=10.0)  # the 13 m path leaves the fence
     survey_file = write_survey(tmp_path, survey)
