@@ -59,6 +59,14 @@ AIR = {"armed": True, "in_air": True, "link_alive": True}
         (Phase.RETURNING, Inputs(**AIR, command="resume"), Phase.RETURNING),
         (Phase.RETURNING, Inputs(armed=False, in_air=False, link_alive=True), Phase.LANDED),
         (Phase.SURVEYING, Inputs(armed=False, in_air=False, link_alive=True), Phase.LANDED),
+        # PX4 run 3's phantom flight: on the ground, disarmed, but it never left the ground in this
+        # flight (a stale heartbeat from the last one): not landed, not over
+        (
+            Phase.SURVEYING,
+            Inputs(armed=False, in_air=False, link_alive=True, left_ground=False),
+            Phase.SURVEYING,
+        ),
+        (Phase.SURVEYING, Inputs(**AIR, stalled=True), Phase.RETURNING),
         # link down: nothing is selected, whatever the stale telemetry says
         (
             Phase.SURVEYING,
