@@ -109,13 +109,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="e.g. deny:cmd=176,count=1")
     p.add_argument("--ready-s", type=float, default=3.0, help="simulated seconds until GPS fix and home")
-    p.add_argument("--gps-noise-m", type=float, default=0.0, help="std-dev of reported position noise")
+    p.add_argument(
+        "--gps-noise-m",
+        type=float,
+        default=0.0,
+        help="RMS of the drifting GNSS position error (Gauss-Markov, 60 s), metres",
+    )
     p.add_argument(
         "--wind",
         type=_wind,
         default=(0.0, 0.0),
         metavar="NORTH,EAST",
-        help="steady wind (m/s, blowing towards) that pushes the vehicle off track",
+        help="mean wind (m/s, blowing towards) with gusts, pushing the vehicle off track",
+    )
+    p.add_argument(
+        "--armed-lag-s",
+        type=float,
+        default=0.3,
+        help="wall seconds from arming to the heartbeat that shows it (PX4: up to its 1 s heartbeat period)",
     )
     p.add_argument(
         "--upload-window-s",
@@ -153,6 +164,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         gps_noise_m=args.gps_noise_m,
         wind_ne=args.wind,
         upload_window_s=args.upload_window_s,
+        armed_lag_s=args.armed_lag_s,
         rate_scale=args.rate_scale,
         params=dict(args.param),
     )

@@ -66,6 +66,7 @@ class SimOptions:
     gps_noise_m: float = 0.0
     wind_ne: tuple[float, float] = (0.0, 0.0)
     upload_window_s: float = 0.5
+    armed_lag_s: float = 0.3  # wall seconds from arming to the heartbeat that shows it
     rate_scale: float = 1.0
     params: dict[str, float] = field(default_factory=dict)
 
@@ -110,6 +111,7 @@ class Simulator:
         self.delay: dict[int, tuple[float, int]] = {}
         self._delayed: set[tuple[int, tuple[int, int]]] = set()
         self.scheduled: list[FaultSpec] = []
+        self.upload_drops: list[float] = []  # upload_link_drop faults waiting for the next upload
         self._stop = asyncio.Event()
         self._last_reached = -1
         self._last_mode_key: tuple[object, bool] | None = None
@@ -191,10 +193,15 @@ class Simulator:
         now = time.monotonic()
         mode_key = (v.mode, v.armed)
         if mode_key != self._last_mode_key:
-            # An extra HEARTBEAT on a mode/arming change (PX4 waits for the 1 Hz one): at a 30x speed-up
-            # one wall second is half a minute of flight, too late for a client that waits on the mode.
+            # An extra HEARTBEAT on a mode change (PX4 waits for the 1 Hz one): at a 30x speed-up one
+            # wall second is half a minute of flight, too late for a client that waits on the mode.
+            # Arming shows only --armed-lag-s later: PX4's armed flag reaches a client with a
+            # later heartbeat than the ack, the lag behind run 3's phantom flights ("started" and
+            # "landed" in the same second); the lag stays inside PX4's preflight auto-disarm window.
+            stream = self.telemetry.streams["HEARTBEAT"]
+            only_armed = self._last_mode_key is not None and mode_key[0] == self._last_mode_key[0]
+            stream.next_due = min(stream.next_due, now + self.o.armed_lag_s) if only_armed else 0.0
             self._last_mode_key = mode_key
-            self.telemetry.streams["HEARTBEAT"].next_due = 0.0
         for msg in self.telemetry.due(now, on_error=lambda name: log.exception("building %s failed", name)):
             self._broadcast(msg, AUTOPILOT_COMPID)
             if msg.get_type() == "HEARTBEAT" and self.o.camera == "mavlink":
@@ -265,12 +272,11 @@ class Simulator:
 
     def _send_capture(self, cap: Capture) -> None:
         """CAMERA_TRIGGER + CAMERA_IMAGE_CAPTURED from the autopilot, or from camera component 100."""
-        v = self.vehicle
         utc_us = self.unix0_us + int(cap.t_s * 1e6)
-        lat, lon = cap.lat_deg, cap.lon_deg
-        if v.gps_noise_m > 0:
-            n, e = v.proj.project(lat, lon)
-            lat, lon = v.proj.reproject(n + v.rng.gauss(0, v.gps_noise_m), e + v.rng.gauss(0, v.gps_noise_m))
+        reported = math.isfinite(cap.reported_lat_deg) and math.isfinite(cap.reported_lon_deg)
+        lat, lon = (cap.reported_lat_deg, cap.reported_lon_deg) if reported else (cap.lat_deg, cap.lon_deg)
+        alt_amsl = cap.reported_alt_amsl_m if math.isfinite(cap.reported_alt_amsl_m) else cap.alt_amsl_m
+        rel_alt = cap.reported_rel_alt_m if math.isfinite(cap.reported_rel_alt_m) else cap.rel_alt_m
         fields = dict(
             index=cap.index,
             file=cap.file_name,
@@ -286,6 +292,7 @@ class Simulator:
             camera_yaw=cap.camera_yaw_deg,
             reported_lat=lat,
             reported_lon=lon,
+            reported_rel_alt=rel_alt,
             source=cap.source,
         )
         self.truth.write(cap.t_s, utc_us / 1e6, "capture_missed" if cap.missed else "capture", **fields)
@@ -298,13 +305,14 @@ class Simulator:
             0 if mavlink_camera else 1,
             int(round(lat * 1e7)),
             int(round(lon * 1e7)),
-            int(cap.alt_amsl_m * 1000),
-            int(cap.rel_alt_m * 1000),
+            int(alt_amsl * 1000),
+            int(rel_alt * 1000),
             list(cap.q),
             cap.index,
             0 if cap.missed else 1,
             cap.file_name.encode() if mavlink_camera else b"",
         )
+        self.commands.captures[cap.index] = (image, CAMERA_COMPID if mavlink_camera else AUTOPILOT_COMPID)
         if mavlink_camera:
             self._broadcast(image, CAMERA_COMPID)
         else:
@@ -329,6 +337,10 @@ class Simulator:
         elif kind.startswith("MISSION_"):
             if target_comp in (0, AUTOPILOT_COMPID):
                 self.mission.handle(msg, reply)
+                if kind == "MISSION_COUNT" and int(msg.count) > 0 and self.upload_drops:
+                    seconds = self.upload_drops.pop(0)
+                    self._truth("fault", kind="upload_link_drop", seconds=seconds)
+                    self.apply_fault(FaultSpec("link_drop", {"seconds": seconds}))
         elif kind == "PARAM_REQUEST_READ" and target_comp in (0, AUTOPILOT_COMPID):
             self._param_read(msg, reply)
         elif kind == "PARAM_REQUEST_LIST" and target_comp in (0, AUTOPILOT_COMPID):
@@ -435,6 +447,14 @@ class Simulator:
             self.mission.fail_uploads += int(fault.get("count", 1))
         elif name == "battery_drop":
             self.vehicle.battery.drop_to(fault.get("to", 0.2))
+        elif name == "reboot":
+            until = time.monotonic() + fault.get("seconds", 3.0)
+            for link in self.links:
+                link.down_until = until
+            self.vehicle.reboot()
+        elif name == "upload_link_drop":
+            self.upload_drops.append(fault.get("seconds", 3.0))
+            self.upload_drops.extend([fault.get("seconds", 3.0)] * (int(fault.get("count", 1)) - 1))
         elif name == "miss_capture":
             if "index" in fault.args:
                 self.vehicle.camera.miss_indices.add(int(fault.args["index"]))

@@ -30,12 +30,19 @@ from executor.flight import FlightOptions
 from executor.geotags import Geotag
 from executor.journal import Journal
 from missions.errors import FlightError
+from missions.geodesy import distance_m
 from missions.model import Survey
 from simulator.testing import RunningSimulator, running_simulator
 
 pytestmark = pytest.mark.timeout(180)
 
 SPEED = 20.0
+# PX4 1.17 defaults, which the simulator uses: what PX4 guarantees about a photo's pose and view.
+MIS_YAW_ERR_DEG = 12.0
+NAV_MC_ALT_RAD_M = 0.8
+# Realistic conditions (issue 10): GNSS error drifting about 2 m, 5 m/s wind with gusts.
+NOISE_M = 2.0
+WIND = (4.0, 3.0)
 
 
 @contextlib.contextmanager
@@ -70,7 +77,9 @@ def truth_captures(sim: RunningSimulator) -> list[dict[str, Any]]:
     return [r for r in sim.truth() if r["event"] == "capture"]
 
 
-def assert_one_good_geotag_per_photo(survey: Survey, run_dir: Path, sim: RunningSimulator) -> list[Geotag]:
+def assert_one_good_geotag_per_photo(
+    survey: Survey, run_dir: Path, sim: RunningSimulator, noise_m: float = 0.0
+) -> list[Geotag]:
     """Exactly one geotag per planned photo, each near its pose, each a real capture of the simulator."""
     tags = geotags(run_dir)
     ids = [t.photo_id for t in tags]
@@ -79,10 +88,16 @@ def assert_one_good_geotag_per_photo(survey: Survey, run_dir: Path, sim: Running
     truth = truth_captures(sim)
     for tag in tags:
         pose = planned[tag.photo_id]
-        assert tag.error_horizontal_m is not None and tag.error_horizontal_m < 1.5, tag
+        # PX4's guarantees at a photo: accepted inside the acceptance radius (then held on the pose),
+        # within NAV_MC_ALT_RAD vertically, heading within MIS_YAW_ERR; reported positions carry the
+        # GNSS drift on top when the flight has noise.
+        assert tag.error_horizontal_m is not None, tag
+        assert tag.error_horizontal_m < survey.drone.acceptance_radius_m + noise_m / 2, tag
         assert tag.mission_id == next(m.id for m in survey.missions if pose in m.items)
-        assert abs(tag.relative_altitude_m - pose.relative_altitude_m) < 1.0, tag
-        assert angle_close(tag.camera_yaw_deg, pose.heading_deg + pose.gimbal_yaw_deg, 10.0), tag
+        assert abs(tag.relative_altitude_m - pose.relative_altitude_m) < NAV_MC_ALT_RAD_M + noise_m, tag
+        assert angle_close(tag.camera_yaw_deg, pose.heading_deg + pose.gimbal_yaw_deg, MIS_YAW_ERR_DEG + 1), (
+            tag
+        )
         assert abs(tag.camera_pitch_deg - pose.gimbal_pitch_deg) < 5.0, tag
         same = [
             c
@@ -95,18 +110,27 @@ def assert_one_good_geotag_per_photo(survey: Survey, run_dir: Path, sim: Running
     return tags
 
 
-def test_multi_flight_survey_cli(tmp_path: Path) -> None:
-    """The whole survey over several batteries with automatic swaps; geo.txt for ODM."""
+def realistic(noise_m: float, seed: int = 1) -> dict[str, Any]:
+    """Simulator options of a flight in realistic conditions (none for the ideal case)."""
+    if noise_m == 0:
+        return {}
+    return {"gps_noise_m": noise_m, "wind": f"{WIND[0]},{WIND[1]}", "seed": seed}
+
+
+@pytest.mark.parametrize("noise_m", [0.0, NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
+    """The whole survey over several batteries with automatic swaps; geo.txt for ODM; in ideal and
+    in realistic conditions every planned photo is taken exactly once, at its pose and view."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    with simulator_for(survey) as sim:
+    with simulator_for(survey, **realistic(noise_m)) as sim:
         done = subprocess.run(
             fly_command(survey_file, sim, run_dir), capture_output=True, text=True, timeout=150
         )
         assert done.returncode == 0, done.stderr[-2000:]
         assert "geotags: 16 of 16 planned photos" in done.stdout
-        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             outcomes = journal.flight_outcomes()
             assert len(outcomes) >= 2 and all(o == "completed" for _, o in outcomes)
@@ -123,6 +147,33 @@ def test_multi_flight_survey_cli(tmp_path: Path) -> None:
     assert (run_dir / "geotags.csv").read_text().count("\n") == len(tags) + 1
 
 
+def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path) -> None:
+    """PX4 run 3: after 'Mission finished, landed' PX4 stays in MISSION mode, disarmed, and its armed
+    flag shows only with a later heartbeat than the arm ack. A stale MISSION heartbeat once made
+    'flight 2 started' and 'flight 2 landed (completed)' fall in the same second, and the run ended
+    with PX4 armed and taking off, nobody watching. Here PX4's heartbeat lag is a full second and
+    starts are never refused: every flight must really take off, fly and land, and only then count."""
+    survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    lagging = {"armed_lag_s": 1.0, "upload_window_s": 0, "params": {"COM_DISARM_PRFLT": 200}}
+    with simulator_for(survey, **lagging) as sim:
+        done = subprocess.run(
+            fly_command(survey_file, sim, run_dir), capture_output=True, text=True, timeout=150
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        truth = sim.truth()
+        state = sim.state()
+    with Journal.open(run_dir) as journal:
+        outcomes = journal.flight_outcomes()
+        photos = [d["photos"] for _, _, d in journal.events("landed") if "photos" in d]
+    takeoffs = [r for r in truth if r["event"] == "takeoff"]
+    assert len(outcomes) >= 2 and all(o == "completed" for _, o in outcomes), outcomes
+    assert len(takeoffs) == len(outcomes) and all(n > 0 for n in photos), (takeoffs, photos)
+    assert not state["armed"] and state["landed"]  # nobody left flying
+
+
 def test_plan_outside_geofence_refused_before_takeoff(tmp_path: Path) -> None:
     survey = make_survey(fence_half_m=10.0)  # the 13 m path leaves the fence
     survey_file = write_survey(tmp_path, survey)
@@ -134,6 +185,38 @@ def test_plan_outside_geofence_refused_before_takeoff(tmp_path: Path) -> None:
         assert "outside the geofence" in done.stderr and "Traceback" not in done.stderr
         events = {r["event"] for r in sim.truth()}
         assert "mission_upload" not in events and "arm" not in events and "takeoff" not in events
+
+
+@run_async
+async def test_a_stalled_mission_is_detected_and_the_vehicle_flown_home(tmp_path: Path) -> None:
+    """PX4 run 3: with too small an acceptance radius the vehicle overshoots a waypoint and creeps
+    away for ever while the mission never advances. The executor notices, pauses, flies the safe
+    way home and lands at the take-off point; the run ends with the vehicle disarmed on the ground."""
+    base = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey = base.model_copy(update={"drone": base.drone.model_copy(update={"acceptance_radius_m": 0.3})})
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    # 5 m/s wind blowing along the first leg (the access route runs north): PX4's overshoot
+    with simulator_for(survey, wind="5.0,0.0") as sim:
+        # each flight stalls somewhere; the run ends complete or after flights without progress
+        with contextlib.suppress(FlightError):
+            await run_survey(survey_file, sim.connection_url, run_dir, auto_continue=True, console=False)
+        truth = sim.truth()
+        state = sim.state()
+    assert [r for r in truth if r["event"] == "runaway"], "the simulator did not overshoot"
+    with Journal.open(run_dir) as journal:
+        stalls = [d for _, _, d in journal.events("mission_stalled") if "reason" in d]
+        outcomes = [o for _, o in journal.flight_outcomes()]
+        uploads = [d["what"] for _, _, d in journal.events("uploaded")]
+    assert stalls and outcomes.count("stalled") == len(stalls), (stalls, outcomes)
+    assert sum(w.startswith("safe way home") for w in uploads) == len(stalls)
+    landings = [r for r in truth if r["event"] == "landed"]
+    assert len(landings) == len(outcomes)
+    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg)
+    for landing in landings:  # every time back at the take-off point, not where it ran off to
+        assert distance_m(landing["lat"], landing["lon"], *home) < 3.0, landing
+    assert not state["armed"] and state["landed"]
+    assert not [r for r in truth if r["event"] == "mode" and "RTL" in json.dumps(r)]
 
 
 @run_async
@@ -164,9 +247,15 @@ async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
             uploads = [d for _, _, d in journal.events("uploaded")]
             assert any(d["what"].startswith("safe way home") for d in uploads)
             retaken = sum(journal.misses().values())
+            refused = [d for _, _, d in journal.events("capture_duplicate")]
+            unmatched = [d for _, _, d in journal.events("capture_unmatched")]
         # No picture taken on the way home: every capture of the simulator has its geotag, or is
         # one the executor refused and retook (a shot caught mid-pause, off its planned view).
-        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken
+        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken, (
+            refused,
+            unmatched,
+            [(c["index"], c["source"]) for c in truth_captures(sim)],
+        )
         assert not [r for r in sim.truth() if r["event"] == "mode" and "RTL" in json.dumps(r)]
 
 
@@ -202,25 +291,55 @@ async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_p
         assert not journal.events("low_battery")
 
 
+def test_sigterm_mid_flight_stops_at_once_and_hands_the_armed_vehicle_over_explicitly(tmp_path: Path) -> None:
+    """PX4 run 3: serve ignored SIGTERM for 25 s after swap_done, and a run once ended with PX4
+    armed and nobody watching. A stop is quick, and an armed vehicle is handed over out loud."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, speed=4.0) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        deadline = time.monotonic() + 60
+        while len(truth_captures(sim)) < 1 and time.monotonic() < deadline and process.poll() is None:
+            time.sleep(0.05)
+        stopped = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=20)
+        took = time.monotonic() - stopped
+        assert sim.state()["armed"]
+    assert took < 5.0, f"SIGTERM took {took:.1f} s"
+    assert "handed over" in output and "ARMED in the air" in output, output[-2000:]
+    with Journal.open(run_dir) as journal:
+        assert [d for _, _, d in journal.events("handed_over") if d.get("in_air")]
+
+
 def test_kill9_and_resume(tmp_path: Path) -> None:
     """kill -9 of the executor at random moments (start-up, mid-flight, during the swap), then
-    --resume each time: exactly one geotag per planned photo, none lost, none doubled."""
+    --resume each time, in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
+    none doubled. Once, the vehicle takes two photos while no executor listens: PX4 does not send
+    them again by itself, so the resumed executor asks for them by image index."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     rng = random.Random(5)
     # (captures the simulator must have taken, then a random extra delay): 0 = during start-up
+    # (captures the simulator must have taken, then a random extra delay, captures taken while down)
     kill_after = [
-        (0, rng.uniform(0.3, 1.5)),
-        (3, rng.uniform(0.0, 0.4)),
-        (9, rng.uniform(0.0, 0.4)),
-        (12, rng.uniform(0.0, 0.4)),
+        (0, rng.uniform(0.3, 1.5), 0),
+        (3, rng.uniform(0.0, 0.4), 2),
+        (9, rng.uniform(0.0, 0.4), 0),
+        (12, rng.uniform(0.0, 0.4), 0),
     ]
     kills = 0
     # slower than the other tests, so that a restarted executor (about 2 s) finds the vehicle flying
-    with simulator_for(survey, speed=8.0) as sim:
+    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
-        for captures, extra in kill_after:
+        for captures, extra, while_down in kill_after:
             process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             deadline = time.monotonic() + 60
             while (
@@ -232,15 +351,21 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
                 os.kill(process.pid, signal.SIGKILL)
                 kills += 1
             process.wait()
+            down_from = len(truth_captures(sim))
+            while len(truth_captures(sim)) < down_from + while_down and time.monotonic() < deadline:
+                time.sleep(0.02)
             if (run_dir / "journal.sqlite").exists():  # killed before it existed: start again
                 command = fly_command(None, sim, run_dir, "--resume", str(run_dir))
         done = subprocess.run(command, capture_output=True, text=True, timeout=150)
         assert done.returncode == 0, done.stderr[-2000:]
         assert kills >= 3
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
         with Journal.open(run_dir) as journal:
             resumed = [d for _, _, d in journal.events("resume")]
+            asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
+            tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
         assert any(d["vehicle"] == "in the air" for d in resumed), resumed
+        assert len(asked) >= 2 and asked <= tagged, (asked, tagged)  # recovered, not re-flown
     db = sqlite3.connect(run_dir / "journal.sqlite")
     assert db.execute("SELECT COUNT(*), COUNT(DISTINCT photo_id) FROM geotags").fetchone() == (16, 16)
     db.close()
@@ -275,8 +400,60 @@ async def test_link_loss_10s_mid_flight(tmp_path: Path) -> None:
 
 
 @run_async
+async def test_link_lost_during_an_upload_is_waited_out_and_the_upload_done_again(tmp_path: Path) -> None:
+    """The link goes down the moment the mission upload starts (mid-transfer): the executor waits,
+    uploads again, verifies it, and flies; nothing is flown from a half-uploaded mission."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, faults=["upload_link_drop:seconds=4"]) as sim:
+        summary = await run_survey(
+            survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
+        )
+        assert summary.complete
+        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        truth = sim.truth()
+    drops = [r for r in truth if r["event"] == "fault" and r.get("kind") == "upload_link_drop"]
+    uploads = [r for r in truth if r["event"] == "mission_upload"]
+    arms = [r for r in truth if r["event"] == "arm"]
+    assert drops and arms and drops[0]["t"] < arms[0]["t"]  # the drop hit the first upload, before arming
+    assert not uploads or uploads[-1]["t"] >= drops[0]["t"]
+
+
+@run_async
+async def test_an_autopilot_restarting_mid_flight_ends_the_flight_as_interrupted_and_the_rest_is_reflown(
+    tmp_path: Path,
+) -> None:
+    """The vehicle reboots in the air (a SITL restart, a brown-out): the link goes silent and the
+    autopilot comes back disarmed at home with its image index at 0. That flight is not 'completed';
+    the photos it did not take are flown in the next one, each exactly once."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey) as sim:
+
+        async def reboot_after_three_photos() -> None:
+            while len(truth_captures(sim)) < 3:
+                await asyncio.sleep(0.05)
+            await asyncio.to_thread(sim.control, {"fault": "reboot", "seconds": 4})
+
+        rebooter = asyncio.create_task(reboot_after_three_photos())
+        summary = await run_survey(
+            survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
+        )
+        await rebooter
+        assert summary.complete and summary.flights == 2
+        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+    with Journal.open(run_dir) as journal:
+        outcomes = [o for _, o in journal.flight_outcomes()]
+        assert outcomes == ["interrupted", "completed"], outcomes
+        assert journal.events("vehicle_restarted")
+
+
+@run_async
 async def test_camera_miss_is_retaken(tmp_path: Path) -> None:
-    """A capture the camera never confirms is recorded as a miss and flown again later."""
+    """A capture the camera never confirms is noticed in flight and retaken at once (pause, back to
+    the pose, shoot, go on), not left for a later battery."""
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
@@ -284,10 +461,12 @@ async def test_camera_miss_is_retaken(tmp_path: Path) -> None:
         summary = await run_survey(
             survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
         )
-        assert summary.complete and summary.flights == 2
+        assert summary.complete and summary.flights == 1
         assert_one_good_geotag_per_photo(survey, run_dir, sim)
         with Journal.open(run_dir) as journal:
             assert sum(journal.misses().values()) == 1
+            retakes = [d for _, _, d in journal.events("retake")]
+            assert len(retakes) == 1 and retakes[0]["photo_id"] == survey.photo_ids[3]
 
 
 # -- operators over MQTT -------------------------------------------------------------------------
@@ -305,7 +484,9 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
     run_dir = tmp_path / "run"
     root = "archcapture/v1/d9"
     seen: list[dict[str, Any]] = []
-    with simulator_for(survey) as sim:
+    # The pack outlasts the survey's conservative 200 s: the flights are planned to the budget, and
+    # a pause of a second (20 s simulated) would otherwise rightly send the vehicle home.
+    with simulator_for(survey, battery_s=500.0) as sim:
         async with aiomqtt.Client("127.0.0.1", broker.port, username="op", password="s3cret") as op:
             await op.subscribe(f"{root}/#", qos=1)
             listener = asyncio.create_task(_mqtt_events(op, seen))
@@ -418,7 +599,9 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     sock = tmp_path / "ctl.sock"
-    with simulator_for(survey) as sim:
+    # 8x: the abort goes through a fresh 'archcapture control' process (a second or two to start
+    # on a loaded machine), which at 20x would be most of the flight
+    with simulator_for(survey, speed=8.0) as sim:
         flying = asyncio.create_task(
             run_survey(
                 survey_file,
@@ -449,71 +632,76 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
         assert_one_good_geotag_per_photo(survey, run_dir, sim)
 
 
-def test_serve_flies_a_survey_on_start(tmp_path: Path) -> None:
-    """The daemon: a survey dropped in the missions folder flies on a 'start' from the control socket."""
+def _start_serve(missions: Path, runs: Path, sim: RunningSimulator) -> subprocess.Popen[str]:
+    command = [sys.executable, "-m", "archcapture", "serve", "--missions", str(missions), "--runs", str(runs)]
+    return subprocess.Popen(
+        [*command, "--connect", sim.connection_url, "--auto-continue"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _control(sock: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    command = [sys.executable, "-m", "archcapture", "control", args[0], "--socket", str(sock), *args[1:]]
+    return subprocess.run(command, capture_output=True, text=True, timeout=20)
+
+
+def _wait_idle(sock: Path, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not sock.exists() or '"phase":"idle"' not in _control(sock, "status").stdout:
+        assert time.monotonic() < deadline, "the daemon never became idle"
+        time.sleep(0.2)
+
+
+def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path) -> None:
+    """The daemon: a survey dropped in the missions folder flies on a 'start' from the control
+    socket; killed with -9 mid-flight and started again, 'start' re-attaches to the flight in the
+    air and finishes it (every photo once, in GNSS drift and gusts); SIGTERM stops it at once."""
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     missions, runs = tmp_path / "missions", tmp_path / "runs"
     missions.mkdir()
     sock = runs / "control.sock"
-    with simulator_for(survey) as sim:
-        serve = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "archcapture",
-                "serve",
-                "--missions",
-                str(missions),
-                "--runs",
-                str(runs),
-                "--connect",
-                sim.connection_url,
-                "--auto-continue",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+    # slow enough that the restarted daemon (a few seconds) finds the vehicle still flying
+    with simulator_for(survey, speed=4.0, **realistic(NOISE_M, seed=3)) as sim:
+        serve = _start_serve(missions, runs, sim)
         try:
-            deadline = time.monotonic() + 30
-            while not sock.exists() and time.monotonic() < deadline:
-                time.sleep(0.1)
-            ctl = [sys.executable, "-m", "archcapture", "control", "--socket", str(sock)]
-            status = [*ctl[:4], "status", *ctl[4:]]
-            while (
-                '"phase":"idle"'
-                not in subprocess.run(status, capture_output=True, text=True, timeout=20).stdout
-            ):
-                assert time.monotonic() < deadline, "the daemon never became idle"
-                time.sleep(0.2)
-            refused = subprocess.run(
-                [*ctl[:4], "start", *ctl[4:], "--survey", "nope.json"],
-                capture_output=True,
-                text=True,
-                timeout=20,
-            )
+            _wait_idle(sock)
+            refused = _control(sock, "start", "--survey", "nope.json")
             assert refused.returncode == 1 and "no survey" in refused.stdout
             write_survey(missions, survey)
-            started = subprocess.run(
-                [*ctl[:4], "start", *ctl[4:], "--survey", "survey.json"],
-                capture_output=True,
-                text=True,
-                timeout=20,
-            )
+            started = _control(sock, "start", "--survey", "survey.json")
             assert started.returncode == 0, started.stdout
+            deadline = time.monotonic() + 60
+            while len(truth_captures(sim)) < 2 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            os.kill(serve.pid, signal.SIGKILL)  # mid-flight
+            serve.wait(10)
+            if serve.stderr:
+                serve.stderr.close()
+            assert sim.state()["armed"], "the vehicle should still be flying"
+            serve = _start_serve(missions, runs, sim)
+            _wait_idle(sock)
+            assert _control(sock, "start", "--survey", "survey.json").returncode == 0
             deadline = time.monotonic() + 90
             while not list(runs.glob("survey-*/COMPLETE")) and time.monotonic() < deadline:
                 time.sleep(0.2)
-            run_dir = next(runs.glob("survey-*"))
-            assert (run_dir / "COMPLETE").exists()
-            assert_one_good_geotag_per_photo(survey, run_dir, sim)
+            run_dirs = list(runs.glob("survey-*"))
+            assert len(run_dirs) == 1 and (run_dirs[0] / "COMPLETE").exists()  # resumed, not restarted
+            assert_one_good_geotag_per_photo(survey, run_dirs[0], sim, NOISE_M)
+            with Journal.open(run_dirs[0]) as journal:
+                resumed = [d for _, _, d in journal.events("resume")]
+            assert any(d["vehicle"] == "in the air" for d in resumed), resumed
         finally:
+            stopped = time.monotonic()
             serve.send_signal(signal.SIGTERM)
             code = serve.wait(20)
+            stop_s = time.monotonic() - stopped
             stderr = serve.stderr.read() if serve.stderr else ""
             if serve.stderr:
                 serve.stderr.close()
         assert code == 0, stderr
+        assert stop_s < 5.0, f"SIGTERM took {stop_s:.1f} s"
         assert "Traceback" not in stderr
 
 
