@@ -167,14 +167,46 @@ class _ModelSolid:
     label: str
 
 
+_MODEL_CACHE: dict[int, tuple[Survey, list[_ModelSolid]]] = {}
+
+
 def _model_solids(survey: Survey) -> list[_ModelSolid]:
-    out = []
+    """The survey's site model as prisms: the parts of one solid (same kind, label, bottom and top)
+    joined into one geometry, built once per survey object (the splitter and the check ask often)."""
+    cached = _MODEL_CACHE.get(id(survey))
+    if cached is not None and cached[0] is survey:
+        return cached[1]
+    groups: dict[tuple[str, str, float, float], list[shapely.Polygon]] = {}
     for polygon in survey.solids:
-        geometry = shapely.Polygon(polygon.exterior, polygon.holes)
         top = polygon.top_m if polygon.top_m is not None else np.inf
         bottom = polygon.bottom_m if polygon.bottom_m is not None else -np.inf
-        name = f"{polygon.kind} {polygon.label}".strip() if polygon.label else polygon.kind
-        out.append(_ModelSolid(geometry, bottom, top, polygon.kind == "terrain", name))
+        key = (polygon.kind, polygon.label, bottom, top)
+        groups.setdefault(key, []).append(shapely.Polygon(polygon.exterior, polygon.holes))
+    out = []
+    for (kind, label, bottom, top), parts in groups.items():
+        geometry = shapely.multipolygons(parts) if len(parts) > 1 else parts[0]
+        shapely.prepare(geometry)
+        name = f"{kind} {label}".strip() if label else kind
+        out.append(_ModelSolid(geometry, bottom, top, kind == "terrain", name))
+    if len(_MODEL_CACHE) > 8:
+        _MODEL_CACHE.clear()
+    _MODEL_CACHE[id(survey)] = (survey, out)
+    return out
+
+
+REPORT_BAND_M = 10.0  # clearances up to this beyond the minimum are measured exactly for the figures
+
+
+def _distances_where(lines: np.ndarray, geoms: np.ndarray, relevant: np.ndarray, needed: float) -> np.ndarray:
+    """Leg-to-solid distances for the relevant pairs only, exact up to ``needed + REPORT_BAND_M``
+    (the smallest clearance is reported), the rest set to that band (they pass by far)."""
+    out = np.full(relevant.shape, np.inf)
+    li, si = np.nonzero(relevant)
+    if not len(li):
+        return out
+    near = shapely.dwithin(lines[li], geoms[si], needed + REPORT_BAND_M)
+    out[li, si] = needed + REPORT_BAND_M
+    out[li[near], si[near]] = shapely.distance(lines[li[near]], geoms[si[near]])
     return out
 
 
@@ -255,10 +287,11 @@ def check_flight(flight: Flight, survey: Survey) -> FlightCheck:
     min_clearance: float | None = None
     if legs and solids:
         geoms = np.array([s.geometry for s in solids], dtype=object)
-        distances = shapely.distance(lines[:, None], geoms[None, :])
         if model:
             relevant = _model_relevance(legs, model, survey)
+            distances = _distances_where(lines, geoms, relevant, needed)
         else:
+            distances = shapely.distance(lines[:, None], geoms[None, :])
             legacy = _solids(survey)
             lows = np.array([leg.low_m for leg in legs])
             tops = np.array([s.top_m for s in legacy])

@@ -6,8 +6,8 @@ top in local z:
 * the target's levels and the declared obstacles (exact polygons, standing on the ground under
   them: the lowest ground under the target, as OpenStreetMap's ``height`` counts, the highest
   under an obstacle, which errs on the safe side);
-* the reconnaissance mesh, *rasterised* instead of sliced: vertical rays (Embree) on a 3 x 3
-  sub-grid of every cell give each cell a conservative column top and, where a true 3-D mesh
+* the reconnaissance mesh, *rasterised* instead of sliced: vertical rays (Embree) at every
+  cell's corners and centre give each cell a conservative column top and, where a true 3-D mesh
   leaves a gap of at least ``MIN_GAP_M`` (a bridge, an overhang), an elevated interval. A 2.5D
   DSM (one hit a ray, open at its border, noisy, non-manifold) needs nothing closed, so nothing can
   fail to close. Mesh vertices are binned into their cells too, so a thin pole is not missed;
@@ -56,7 +56,6 @@ __all__ = [
 ]
 
 CELL_M = 0.5  # raster cell of the mesh and terrain model
-SUBSAMPLES = 3  # vertical rays per cell side (corners, edge midpoints and centre)
 HEIGHT_STEP_M = 0.5  # the mesh's object heights are rounded up to this ladder
 TERRAIN_STEP_M = 0.2  # ... the ground's to this one (a layer 2 m over it loses no more than this)
 TERRAIN_SMOOTH_M = 0.2  # terrain contours are simplified outwards by at most this
@@ -248,18 +247,24 @@ def _grid_for(bounds: tuple[float, float, float, float]) -> Raster:
 
 
 def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
-    """Cast vertical rays on a sub-grid of every cell and reduce the hits to conservative columns."""
+    """Cast vertical rays at the cells' corners and centres and reduce the hits to conservative columns."""
     ny, nx = grid.z.shape
-    offsets = (np.arange(SUBSAMPLES) / (SUBSAMPLES - 1) - 0.5) * grid.res
+    # the rays: a lattice on the cells' corners (each shared by four cells) and one per centre
+    half = 0.5 * grid.res
+    cx, cy = np.meshgrid(grid.x0 - half + np.arange(nx + 1) * grid.res, grid.y0 - half + np.arange(ny + 1) * grid.res)
     xs, ys = grid.centres()
-    ox = (xs[:, :, None, None] + offsets[None, None, None, :]).repeat(SUBSAMPLES, axis=2)
-    oy = (ys[:, :, None, None] + offsets[None, None, :, None]).repeat(SUBSAMPLES, axis=3)
-    n_sub = SUBSAMPLES * SUBSAMPLES
     top_z = float(mesh.bounds[1][2]) + 10.0
-    origins = np.column_stack([ox.ravel(), oy.ravel(), np.full(ox.size, top_z)])
+    flat_x = np.concatenate([cx.ravel(), xs.ravel()])
+    flat_y = np.concatenate([cy.ravel(), ys.ravel()])
+    origins = np.column_stack([flat_x, flat_y, np.full(len(flat_x), top_z)])
     directions = np.tile([0.0, 0.0, -1.0], (len(origins), 1))
     locations, index_ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
     n_rays = len(origins)
+    ii, jj = np.mgrid[0:ny, 0:nx]
+    corner = lambda di, dj: (ii + di) * (nx + 1) + (jj + dj)  # noqa: E731
+    centre = (nx + 1) * (ny + 1) + ii * nx + jj
+    cell_rays = np.stack([corner(0, 0), corner(0, 1), corner(1, 0), corner(1, 1), centre], axis=2)
+    n_sub = cell_rays.shape[2]
     z = locations[:, 2] if len(locations) else np.zeros(0)
     order = np.lexsort((z, index_ray))
     z, ray = z[order], index_ray[order]
@@ -280,7 +285,7 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
     lowest = np.where(odd | (count == 2), nth[:, 0], nth[:, 1])
 
     def per_cell(values: FloatArray) -> FloatArray:
-        return values.reshape(ny, nx, n_sub)
+        return values[cell_rays]
 
     cell_has = per_cell(has.astype(float)).max(axis=2) > 0
     top = np.nanmax(np.where(per_cell(has.astype(float)) > 0, per_cell(highest), -np.inf), axis=2)
