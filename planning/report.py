@@ -143,7 +143,7 @@ def report_markdown(
 def _picture_jobs(survey: Survey, scene: Scene, out: Path, details: PlanDetails) -> list[Job]:
     """One job per picture: the overview, then one per mission (the roof's with every roof polygon).
 
-    matplotlib is imported by the jobs, so it loads in the drawing workers and never here.
+    matplotlib is imported by the jobs, so it loads only in a process that draws.
     """
     outline = footprint_all(scene)
     roofs = [(level.footprint, level.height_m) for level in scene.levels]
