@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -776,9 +777,11 @@ def _read_dem(site: SiteFile, frame: LocalFrame) -> DemGrid:
     assert site.dem is not None
     path = site.path_of(site.dem)
     try:
-        with rasterio.open(path) as src:
-            band = src.read(1, masked=True).astype(float).filled(np.nan)
-            transform, crs = src.transform, src.crs
+        with warnings.catch_warnings():  # a file without georeference is refused below, in one line
+            warnings.simplefilter("ignore")
+            with rasterio.open(path) as src:
+                band = src.read(1, masked=True).astype(float).filled(np.nan)
+                transform, crs = src.transform, src.crs
     except (RasterioError, OSError) as exc:
         raise SiteError(f"cannot read the DEM: {exc}".splitlines()[0], source=str(path), field="dem") from exc
     if crs is None:

@@ -117,9 +117,13 @@ def building_at(scene: Scene, z: float) -> BaseGeometry:
     return slice_mesh(scene.building_mesh, z).polygons
 
 
-def clearance_building_at(scene: Scene, altitude: float, vertical_clearance: float) -> BaseGeometry:
-    """Every part of the building within ``vertical_clearance`` of ``altitude``, as one footprint."""
-    lo, hi = altitude - vertical_clearance, altitude + vertical_clearance
+def clearance_building_at(
+    scene: Scene, altitude: float, vertical_clearance: float, below: float | None = None
+) -> BaseGeometry:
+    """Every part of the building within ``vertical_clearance`` of ``altitude`` (within ``below``
+    under it, when given), as one footprint."""
+    lo = altitude - (vertical_clearance if below is None else below)
+    hi = altitude + vertical_clearance
     if scene.levels:
         parts = [lv.footprint for lv in scene.levels if lv.min_height_m < hi and lv.height_m > lo]
         return _clean(shapely.union_all(parts)) if parts else EMPTY

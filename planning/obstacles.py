@@ -69,7 +69,7 @@ def obstacle_map(scene: Scene, altitude: float, vertical_clearance: float) -> Ob
     far = sensed_all.difference(zone) if not sensed_all.is_empty else EMPTY
     obstacles = _polygons(shapely.union_all([*declared, far]))
     building = _polygons(
-        shapely.union_all([clearance_building_at(scene, altitude, vertical_clearance), near])
+        shapely.union_all([clearance_building_at(scene, altitude, vertical_clearance, below), near])
     )
     dilation = 2.0 * scene.plan.gps_error_m
     dilated = obstacles.buffer(dilation) if not obstacles.is_empty and dilation > 0 else obstacles

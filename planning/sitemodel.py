@@ -45,6 +45,7 @@ from planning.geometry import EMPTY, FloatArray
 
 __all__ = [
     "CELL_M",
+    "DeclaredPart",
     "HEIGHT_STEP_M",
     "TERRAIN_STEP_M",
     "SMEAR_M",

@@ -180,7 +180,32 @@ def _takeoff_in_building(site: Path) -> None:
     (site / "site.yaml").write_text(text[:start] + "takeoff: {lat: 47.397743, lon: 8.545594}" + text[end:])
 
 
+def _dem_missing(site: Path) -> None:
+    (site / "site.yaml").write_text((site / "site.yaml").read_text() + "dem: ground.tif\n")
+
+
+def _dem_garbage(site: Path) -> None:
+    (site / "ground.tif").write_bytes(b"II*\x00 this is no GeoTIFF")
+    _dem_missing(site)
+
+
+def _dem_without_crs(site: Path) -> None:
+    import numpy as np
+    import rasterio
+    from affine import Affine
+
+    with rasterio.open(
+        site / "ground.tif", "w", driver="GTiff", height=4, width=4, count=1, dtype="float32",
+        transform=Affine(1.0, 0.0, 0.0, 0.0, -1.0, 4.0),
+    ) as dst:
+        dst.write(np.zeros((4, 4), "float32"), 1)
+    _dem_missing(site)
+
+
 CASES: list[tuple[str, Callable[[Path], None], str, str]] = [
+    ("DEM missing", _dem_missing, "ground.tif", "dem: cannot read the DEM"),
+    ("DEM not a GeoTIFF", _dem_garbage, "ground.tif", "dem: cannot read the DEM"),
+    ("DEM without CRS", _dem_without_crs, "ground.tif", "dem: the DEM GeoTIFF has no CRS"),
     # name, breakage, the file named, what the line must say (field and problem)
     (
         "open ring",
