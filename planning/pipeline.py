@@ -525,29 +525,32 @@ ROOF_REACH = 0.75  # a lower roof is photographed from a higher roof mission whe
 # this share of the maximum range below it; else it gets a lawnmower of its own
 
 
-def _roof_plans(scene: Scene) -> list[tuple[float, float, BaseGeometry]]:
-    """(altitude, top of the highest roof under it, area) of every roof mission, highest first:
-    each roof surface of every level is flown by the first mission within reach above it."""
+def _roof_plans(scene: Scene) -> list[tuple[float, float, BaseGeometry, list[BaseGeometry]]]:
+    """(altitude, top of the highest roof under it, area, the roof surfaces in it) of every roof
+    mission, highest first: each roof surface of every level is flown by the first mission
+    within reach above it."""
     plan, limit = scene.plan, scene.drone.max_altitude_m
-    plans: list[tuple[float, float, BaseGeometry]] = []
+    plans: list[tuple[float, float, BaseGeometry, list[BaseGeometry]]] = []
     for top, area in roof_surfaces(scene):
         if plans and plans[-1][0] - top <= ROOF_REACH * plan.range_m:
-            alt, high, prev = plans[-1]
-            plans[-1] = (alt, high, shapely.union_all([prev, area]))
+            alt, high, prev, surfaces = plans[-1]
+            plans[-1] = (alt, high, shapely.union_all([prev, area]), [*surfaces, area])
             continue
-        plans.append((min(top + plan.roof_height_above_m, limit), top, area))
+        plans.append((min(top + plan.roof_height_above_m, limit), top, area, [area]))
     return plans
 
 
 SPOT_OFFSET_M = 0.5  # the K photos over a small roof piece stand this far round its centre
 
 
-def _roof_spots(area: BaseGeometry, lines: RoofLines, k: int, bad: BaseGeometry) -> FloatArray:
-    """K nadir photos over every roof piece smaller than one lawnmower cell (a light well seen only
-    from nearly straight above, a sliver between lines), where they may stand."""
+def _roof_spots(
+    surfaces: list[BaseGeometry], lines: RoofLines, k: int, bad: BaseGeometry
+) -> FloatArray:
+    """K nadir photos over every piece of a roof surface smaller than one lawnmower cell (a light
+    well seen only from nearly straight above, a sliver between lines), where they may stand."""
     cell = lines.line_spacing_m * lines.photo_spacing_m
     out = []
-    for piece in shapely.get_parts(area):
+    for piece in (p for surface in surfaces for p in shapely.get_parts(surface)):
         if piece.area >= cell:
             continue
         centre = np.asarray(piece.representative_point().coords[0])
@@ -563,9 +566,9 @@ def _roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResul
     results: list[MissionResult] = []
     notes: list[str] = []
     plans = _roof_plans(scene)
-    for n, (alt, top, area) in enumerate(plans):
+    for n, (alt, top, area, surfaces) in enumerate(plans):
         mid = "roof" if n == 0 else f"roof-{n + 1}"
-        res, more = _roof_mission(scene, takeoff, mid, area, alt, top)
+        res, more = _roof_mission(scene, takeoff, mid, area, alt, top, surfaces)
         notes += more
         if res is not None:
             results.append(res)
@@ -573,7 +576,13 @@ def _roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResul
 
 
 def _roof_mission(
-    scene: Scene, takeoff: FloatArray, mid: str, area: BaseGeometry, alt: float, top: float
+    scene: Scene,
+    takeoff: FloatArray,
+    mid: str,
+    area: BaseGeometry,
+    alt: float,
+    top: float,
+    surfaces: list[BaseGeometry] | None = None,
 ) -> tuple[MissionResult | None, list[str]]:
     """A nadir lawnmower over ``area`` at ``alt``: lines in order where every leg is clear, else a
     tour through the free space at that altitude joining the photo positions in lawnmower order."""
@@ -596,7 +605,7 @@ def _roof_mission(
     if not keep.all():
         notes.append(f"{mid}: {int((~keep).sum())} photo positions dropped near obstacles")
     pos, head = lines.positions[keep], lines.headings[keep]
-    spots = _roof_spots(area, lines, plan.k, bad)
+    spots = _roof_spots(surfaces if surfaces is not None else [area], lines, plan.k, bad)
     if len(spots):
         pos = np.vstack([pos, spots])
         head = np.concatenate([head, np.full(len(spots), head[-1] if len(head) else 0.0)])
