@@ -59,6 +59,10 @@ class SwapSignal:
         self._go = asyncio.Event()
         self._announced: int | None = None
 
+    def new_survey(self) -> None:
+        """Flight numbers start again with each survey: announce its swaps afresh."""
+        self._announced = None
+
     def install(self) -> None:
         asyncio.get_running_loop().add_signal_handler(signal.SIGUSR1, self._go.set)
 
@@ -91,6 +95,7 @@ async def fly_all(
         if state == "complete":
             print(f"{survey_file}: already complete in {run_dir}", flush=True)
             continue
+        swap.new_survey()
         on_swap = None if auto_continue else swap
         print(
             f"{survey_file}: {'resuming' if state == 'interrupted' else 'starting'} in {run_dir}", flush=True

@@ -491,7 +491,10 @@ class FlightRunner:
 
     def _stall_reason(self, snap: Snapshot) -> str | None:
         """Why the mission stopped advancing, or None (executor.watchdog)."""
-        if not self._left_ground or not snap.has_position or not snap.link_alive():
+        if not (self._left_ground and snap.in_air and snap.armed) or not snap.has_position:
+            self._stall.reset()
+            return None
+        if not snap.link_alive():
             return None
         seq = self._target_seq(snap)
         if seq is None or self.raw[seq].command != Cmd.NAV_WAYPOINT:
