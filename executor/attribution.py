@@ -54,7 +54,7 @@ __all__ = [
 HORIZONTAL_SCALE_M = 4.0
 VERTICAL_SCALE_M = 1.5
 HEADING_SCALE_DEG = 45.0
-MAX_SCORE = 2.5  # beyond this the capture is none of the candidates
+MAX_SCORE = 1.75  # beyond this (7 m off alone, or 2.6 m in height) the capture is none of them
 
 
 @dataclass(frozen=True)

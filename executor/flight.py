@@ -347,8 +347,13 @@ class FlightRunner:
         self._track.reached.update(range(snap.mission_current))
         self._note_flown(snap.mission_current - 1)
         self._track.uploaded_t = time.monotonic()
+        # Photos passed while no executor listened are no live capture's: theirs are asked for by
+        # image index (_recover_captures) and tied by 3-D view, or the photos are retaken later.
         done = self.journal.geotagged_ids()
-        self._track.captured.update(s.photo_id for s in self._slots if s.photo_id in done)
+        passed = self._track.last_reached
+        self._track.captured.update(
+            s.photo_id for s in self._slots if s.photo_id in done or s.capture_seq <= passed
+        )
 
     async def _recover_captures(self) -> None:
         """Captures taken while no executor listened are not sent again by PX4: ask for them by image

@@ -32,7 +32,7 @@ from enum import IntEnum
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from missions.model import Flight, FlightItem, FlightItemKind
+from missions.model import DroneLimits, Flight, FlightItem, FlightItemKind
 
 __all__ = [
     "Command",
@@ -71,6 +71,8 @@ class Frame(IntEnum):
 # GIMBAL_MANAGER_FLAGS ROLL_LOCK | PITCH_LOCK, yaw following the vehicle: what MAVSDK's own
 # Mission plugin sends to PX4 (x = 12 in the recorded uploads).
 GIMBAL_FLAGS_PITCH_ROLL_LOCK = 12
+# The same default as DroneLimits (PX4's NAV_ACC_RAD, 2 m): one source for it.
+DEFAULT_ACCEPTANCE_RADIUS_M = float(DroneLimits.model_fields["acceptance_radius_m"].default)
 
 
 class RawItem(BaseModel):
@@ -158,7 +160,7 @@ def _photo_items(
 
 
 def flight_items(
-    flight: Flight, *, cruise_speed_m_s: float, acceptance_radius_m: float = 0.5
+    flight: Flight, *, cruise_speed_m_s: float, acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M
 ) -> list[RawItem]:
     """The raw mission items the executor uploads for ``flight``, numbered from 0."""
     raw: list[dict[str, object]] = []

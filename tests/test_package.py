@@ -35,6 +35,7 @@ PUBLIC = {
     "missions.split": [
         "ROUTE_SIMPLIFY_M",
         "estimate_flight_time_s",
+        "estimate_remaining_time_s",
         "leg_time_s",
         "mission_flight",
         "move_time_s",
