@@ -36,6 +36,7 @@ class JournalGeotag(BaseModel):
     photo_id: str
     image_number: int
     file_name: str
+    named_by_camera: bool | None = None  # written by the executor since the camera-name field existed
     flight: int
     utc: str
     latitude_deg: float
@@ -53,7 +54,10 @@ class JournalGeotag(BaseModel):
 
     @property
     def camera_named(self) -> bool:
-        """True when the file name came from the camera, not the executor's placeholder."""
+        """True when the file name came from the camera, not the executor's placeholder (the
+        journal says so; an older journal only by a name other than the placeholder's)."""
+        if self.named_by_camera is not None:
+            return self.named_by_camera
         return self.file_name != f"IMG_{self.image_number:04d}.JPG"
 
 

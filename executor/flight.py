@@ -1120,6 +1120,7 @@ class FlightRunner:
             photo_id=photo_id,
             image_number=number,
             file_name=name,
+            named_by_camera=bool(url),
             flight=self.number or 0,
             utc=utc.isoformat(timespec="milliseconds").replace("+00:00", "Z"),
             latitude_deg=lat,

@@ -52,6 +52,7 @@ class Geotag(BaseModel):
     photo_id: str
     image_number: int
     file_name: str
+    named_by_camera: bool = False  # file_name is the one the camera reported (CAMERA_IMAGE_CAPTURED.file_url)
     flight: int
     utc: str
     latitude_deg: float
