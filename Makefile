@@ -9,6 +9,10 @@ DEMO_ARGS ?=
 .PHONY: demo test install mosquitto chromium exiftool osmesa bench clean
 
 $(STAMP): pyproject.toml
+	@# a fresh Debian has python3 without venv/ensurepip (package python3-venv)
+	@$(PYTHON) -c "import ensurepip, venv" 2>/dev/null || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq python3-venv; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"

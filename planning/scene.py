@@ -18,8 +18,8 @@ import trimesh
 
 from missions.geodesy import LocalFrame
 from missions.model import Camera, DroneLimits, PlanSettings
-from missions.site import SiteGeometry, read_site
-from planning.sitemodel import DeclaredPart, SiteModel, build_site_model
+from missions.site import SiteGeometry, SitePart, read_site
+from planning.sitemodel import SiteModel, build_site_model
 
 __all__ = ["Level", "Obstacle", "Scene", "load_scene"]
 
@@ -73,9 +73,9 @@ class Scene:
                 footprint = shapely.Point(0.0, 0.0).buffer(1.0)
             model = build_site_model(
                 tuple(
-                    DeclaredPart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels
+                    SitePart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels
                 ),
-                tuple(DeclaredPart(o.footprint, o.min_height_m, o.height_m, o.label) for o in self.obstacles),
+                tuple(SitePart(o.footprint, o.min_height_m, o.height_m, o.label) for o in self.obstacles),
                 footprint,
                 self.site_mesh,
                 None,
@@ -108,8 +108,8 @@ def load_scene(site_path: str | Path) -> Scene:
     geo = read_site(site_path)
     site = geo.site
     model = build_site_model(
-        tuple(DeclaredPart(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.building),
-        tuple(DeclaredPart(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.obstacles),
+        geo.building,
+        geo.obstacles,
         _target_footprint(geo),
         geo.site_mesh,
         geo.dem,

@@ -40,12 +40,11 @@ from affine import Affine
 from scipy import ndimage
 from shapely.geometry.base import BaseGeometry
 
-from missions.site import DemGrid
+from missions.site import DemGrid, SitePart
 from planning.geometry import EMPTY, FloatArray
 
 __all__ = [
     "CELL_M",
-    "DeclaredPart",
     "HEIGHT_STEP_M",
     "TERRAIN_STEP_M",
     "SMEAR_M",
@@ -385,16 +384,6 @@ def _elevated(grid: Raster, cols: _Columns) -> list[Solid]:
     return out
 
 
-@dataclass(frozen=True)
-class DeclaredPart:
-    """A level or obstacle from the site file: heights above the ground under it."""
-
-    footprint: BaseGeometry
-    min_height_m: float
-    height_m: float
-    label: str
-
-
 def _ring_ground(ground: Raster | None, footprint: BaseGeometry, how: str, fallback: float) -> float:
     """The lowest or highest ground at the foot of ``footprint``'s walls (``RING_OUT_M`` out)."""
     if ground is None:
@@ -410,14 +399,14 @@ def _ring_ground(ground: Raster | None, footprint: BaseGeometry, how: str, fallb
     return float(z.min() if how == "min" else z.max())
 
 
-def _prism(part: DeclaredPart, base: float, kind: Kind, target: bool) -> Solid:
+def _prism(part: SitePart, base: float, kind: Kind, target: bool) -> Solid:
     bottom = base + part.min_height_m if part.min_height_m > 0 else None
     return Solid(part.footprint, bottom, round(base + part.height_m, 3), kind, part.label, target, True, base)
 
 
 def build_site_model(
-    levels: tuple[DeclaredPart, ...],
-    obstacles: tuple[DeclaredPart, ...],
+    levels: tuple[SitePart, ...],
+    obstacles: tuple[SitePart, ...],
     footprint: BaseGeometry,
     mesh: trimesh.Trimesh | None,
     dem: DemGrid | None,

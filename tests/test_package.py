@@ -80,7 +80,6 @@ PUBLIC = {
     "planning.scene": ["Level", "Obstacle", "Scene", "load_scene"],
     "planning.sitemodel": [
         "CELL_M",
-        "DeclaredPart",
         "HEIGHT_STEP_M",
         "Raster",
         "SMEAR_M",
