@@ -77,8 +77,9 @@ def layer_floor_m(scene: Scene) -> float:
     """The lowest wall-layer altitude: 2 m (and min clearance) above flat ground; on modelled
     terrain, min clearance above the ground along the offset line (on gently varying ground
     above nearly all of it, its 90th percentile; on a slope above its lower quartile, so the walls
-    on the low side get their lowest rows), at the terrain ladder's rung above it. Where the ground rises higher the terrain blocks the loop there and
-    the layer is flown in open stretches on the low side (``planning.freespace``)."""
+    on the low side get their lowest rows), at the terrain ladder's rung above it. Where the
+    ground rises higher the terrain blocks the loop there and the layer is flown in open
+    stretches on the low side (``planning.freespace``)."""
     plan = scene.plan
     flat = max(MIN_ALTITUDE_M, plan.min_clearance_m)
     model = scene.site_model
@@ -205,7 +206,9 @@ FLY_OVER_MARGIN_M = 0.5  # a layer flies over ground up to min clearance plus th
 # ladder's rung, the obstacle map's margin); it serves walls standing on ground up to there
 
 
-def terrain_layers(scene: Scene, lo: float, hi: float, layers: list[Layer]) -> list[tuple[Layer, tuple[float, float]]]:
+def terrain_layers(
+    scene: Scene, lo: float, hi: float, layers: list[Layer]
+) -> list[tuple[Layer, tuple[float, float]]]:
     """Extra layers that follow the building's own ground where it rises (wall layers follow it).
 
     A wall standing on ground ``g`` is served by the band's first layer flying at least min
@@ -226,7 +229,9 @@ def terrain_layers(scene: Scene, lo: float, hi: float, layers: list[Layer]) -> l
     ground = np.sort(model.ground_at(pts))
     ground = ground[ground < hi - 1.0]  # walls with at least a metre above their ground
     d = plan.distance_m
-    step = max(2.0 * d * math.tan(math.radians(scene.camera.vfov_deg) / 2.0) * (1.0 - plan.vertical_overlap), 0.25)
+    step = max(
+        2.0 * d * math.tan(math.radians(scene.camera.vfov_deg) / 2.0) * (1.0 - plan.vertical_overlap), 0.25
+    )
     need = plan.min_clearance_m + TERRAIN_LAYER_MARGIN_M
     over = plan.min_clearance_m + FLY_OVER_MARGIN_M  # the least height over the ground a layer can fly
     alts = np.array([lay.altitude_m for lay in layers])

@@ -38,7 +38,16 @@ from planning.patches import Patches
 from planning.safe_path import simplify_safe
 from planning.visibility import Candidates, pose_fans
 
-__all__ = ["FreeSpace", "Tour", "free_candidates", "free_space", "normal_depths", "shrunk_note", "tour_through", "tours"]
+__all__ = [
+    "FreeSpace",
+    "Tour",
+    "free_candidates",
+    "free_space",
+    "normal_depths",
+    "shrunk_note",
+    "tour_through",
+    "tours",
+]
 
 NORMAL_STEP_M = 0.5  # distances along a patch normal tried, nearest distance_m first
 FAR_EXTRA_M = 4.0  # ... up to this much farther than distance_m
@@ -97,7 +106,9 @@ def _cells(grid: ClearanceGrid, pts: FloatArray) -> tuple[np.ndarray, np.ndarray
     return i, j
 
 
-def normal_depths(space: FreeSpace, patches: Patches, distance_m: float, min_clearance_m: float) -> FloatArray:
+def normal_depths(
+    space: FreeSpace, patches: Patches, distance_m: float, min_clearance_m: float
+) -> FloatArray:
     """Per patch, how far out along its normal the free point nearest ``distance_m`` lies (inf: none).
 
     A gap layer (flown because some wall is only seen from close by) photographs the patches whose
@@ -133,11 +144,12 @@ def free_candidates(
     shrunk = [False] * len(chosen)
     aims: list[FloatArray] = [np.full(2, np.nan)] * len(chosen)
     ts = _distances(distance_m, min_clearance_m)
+    frontal_ok = np.zeros(len(patches), bool)  # a comfortable frontal view near distance_m exists
     for angle in (0.0, *OBLIQUE_DEG):
         pts = _ray_points(patches, ts, math.radians(angle))
         pi, pj = _cells(grid, pts)
         for p in range(len(patches)):
-            if angle and _frontal_ok[p]:
+            if angle and frontal_ok[p]:
                 continue  # a comfortable view near the nominal distance: no oblique ones needed
             for tier, mask in ((False, space.comfortable), (True, space.free)):
                 ok = np.flatnonzero(mask[pi[p], pj[p]])
@@ -149,7 +161,7 @@ def free_candidates(
         if not angle:
             comfortable = space.comfortable[pi, pj]
             first = np.argmax(comfortable, axis=1)
-            _frontal_ok = comfortable.any(axis=1) & (np.abs(ts[first] - distance_m) <= FRONTAL_SLACK_M)
+            frontal_ok = comfortable.any(axis=1) & (np.abs(ts[first] - distance_m) <= FRONTAL_SLACK_M)
     if not chosen:
         empty = np.zeros((0, 2))
         return Candidates(empty, np.zeros(0), np.zeros(0, np.int64), np.zeros(0)), np.zeros(0, bool)

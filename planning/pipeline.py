@@ -543,9 +543,7 @@ def _roof_plans(scene: Scene) -> list[tuple[float, float, BaseGeometry, list[Bas
 SPOT_OFFSET_M = 0.5  # the K photos over a small roof piece stand this far round its centre
 
 
-def _roof_spots(
-    surfaces: list[BaseGeometry], lines: RoofLines, k: int, bad: BaseGeometry
-) -> FloatArray:
+def _roof_spots(surfaces: list[BaseGeometry], lines: RoofLines, k: int, bad: BaseGeometry) -> FloatArray:
     """K nadir photos over every piece of a roof surface smaller than one lawnmower cell (a light
     well seen only from nearly straight above, a sliver between lines), where they may stand."""
     cell = lines.line_spacing_m * lines.photo_spacing_m
@@ -609,7 +607,9 @@ def _roof_mission(
     if len(spots):
         pos = np.vstack([pos, spots])
         head = np.concatenate([head, np.full(len(spots), head[-1] if len(head) else 0.0)])
-        notes.append(f"{mid}: {len(spots)} photos over roof pieces smaller than a lawnmower cell (light wells, slivers)")
+        notes.append(
+            f"{mid}: {len(spots)} photos over roof pieces smaller than a lawnmower cell (light wells, slivers)"
+        )
     _, uniq = np.unique(np.round(pos, 6), axis=0, return_index=True)
     order = np.sort(uniq)
     pos, head = pos[order], head[order]
@@ -617,13 +617,15 @@ def _roof_mission(
         return None, [*notes, f"{mid} skipped: no safe photo positions"]
     grid = _lazy_grid(omap.hazards, shapely.MultiPoint(np.vstack([pos, takeoff[None]])).envelope)
     loop_ok = all(
-        leg_is_clear(pos[i], pos[(i + 1) % len(pos)], omap, plan.min_clearance_m, dil) for i in range(len(pos))
+        leg_is_clear(pos[i], pos[(i + 1) % len(pos)], omap, plan.min_clearance_m, dil)
+        for i in range(len(pos))
     )
     if loop_ok:
         path = pos.copy()
         cum = closed_arclength(path)[:-1]
         items = tuple(
-            FlownItem(True, p, float(h), float(s), i) for i, (p, h, s) in enumerate(zip(path, head, cum, strict=True))
+            FlownItem(True, p, float(h), float(s), i)
+            for i, (p, h, s) in enumerate(zip(path, head, cum, strict=True))
         )
     else:
         tour = tour_through(grid(), pos, head, np.arange(len(pos)), omap, plan.min_clearance_m, dil)
@@ -817,10 +819,14 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
         notes += roof_notes
         results += roofs
     if not results:
-        raise PlanningError(f"{scene.name}: no mission could be planned safely; see: " + "; ".join(notes[-3:]))
+        raise PlanningError(
+            f"{scene.name}: no mission could be planned safely; see: " + "; ".join(notes[-3:])
+        )
     if not any(r.kind is MissionKind.WALL for r in results):
         # what can be flown is planned, and the rest reported: the roof alone still helps a model
-        notes.append("no wall mission could be planned safely: the survey holds the roof only (see the notes above)")
+        notes.append(
+            "no wall mission could be planned safely: the survey holds the roof only (see the notes above)"
+        )
     survey = build_survey(scene, results, takeoff, notes)
     _check_clearance(survey)
     return PlanDetails(survey, walls_out, takeoff)

@@ -72,9 +72,7 @@ class Scene:
             else:
                 footprint = shapely.Point(0.0, 0.0).buffer(1.0)
             model = build_site_model(
-                tuple(
-                    SitePart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels
-                ),
+                tuple(SitePart(lv.footprint, lv.min_height_m, lv.height_m, lv.label) for lv in self.levels),
                 tuple(SitePart(o.footprint, o.min_height_m, o.height_m, o.label) for o in self.obstacles),
                 footprint,
                 self.site_mesh,

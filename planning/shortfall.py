@@ -56,7 +56,9 @@ class Shortfall:
         return out
 
 
-def shortfall(walls: Mapping[str, WallPlan], k: int, max_range_m: float, max_incidence_deg: float) -> Shortfall:
+def shortfall(
+    walls: Mapping[str, WallPlan], k: int, max_range_m: float, max_incidence_deg: float
+) -> Shortfall:
     """Classify the patches of every wall plan (``PlanDetails.walls``) short of K chosen views."""
     area = dict.fromkeys(REASONS, 0.0)
     total = 0.0
@@ -94,4 +96,3 @@ def shortfall(walls: Mapping[str, WallPlan], k: int, max_range_m: float, max_inc
         ):
             area[reason] += float(patch_area[mask].sum())
     return Shortfall(area, total)
-

@@ -46,8 +46,8 @@ from planning.geometry import EMPTY, FloatArray
 __all__ = [
     "CELL_M",
     "HEIGHT_STEP_M",
-    "TERRAIN_STEP_M",
     "SMEAR_M",
+    "TERRAIN_STEP_M",
     "Raster",
     "SiteModel",
     "Solid",
@@ -214,7 +214,8 @@ class SiteModel:
             g = self.ground.z[np.isfinite(self.ground.z)]
             lines.append(
                 f"ground {float(g.min()):.2f} to {float(g.max()):.2f} m over "
-                f"{self.ground.z.shape[1] * self.ground.res:.0f} x {self.ground.z.shape[0] * self.ground.res:.0f} m "
+                f"{self.ground.z.shape[1] * self.ground.res:.0f} x "
+                f"{self.ground.z.shape[0] * self.ground.res:.0f} m "
                 f"({self.ground.res:g} m cells)"
             )
         else:
@@ -241,8 +242,8 @@ class _Columns:
 
 def _grid_for(bounds: tuple[float, float, float, float]) -> Raster:
     xmin, ymin, xmax, ymax = bounds
-    nx = int(math.ceil((xmax - xmin) / CELL_M)) + 1
-    ny = int(math.ceil((ymax - ymin) / CELL_M)) + 1
+    nx = math.ceil((xmax - xmin) / CELL_M) + 1
+    ny = math.ceil((ymax - ymin) / CELL_M) + 1
     return Raster(xmin, ymin, CELL_M, np.zeros((ny, nx)))
 
 
@@ -251,7 +252,9 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
     ny, nx = grid.z.shape
     # the rays: a lattice on the cells' corners (each shared by four cells) and one per centre
     half = 0.5 * grid.res
-    cx, cy = np.meshgrid(grid.x0 - half + np.arange(nx + 1) * grid.res, grid.y0 - half + np.arange(ny + 1) * grid.res)
+    cx, cy = np.meshgrid(
+        grid.x0 - half + np.arange(nx + 1) * grid.res, grid.y0 - half + np.arange(ny + 1) * grid.res
+    )
     xs, ys = grid.centres()
     top_z = float(mesh.bounds[1][2]) + 10.0
     flat_x = np.concatenate([cx.ravel(), xs.ravel()])
@@ -264,7 +267,6 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
     corner = lambda di, dj: (ii + di) * (nx + 1) + (jj + dj)  # noqa: E731
     centre = (nx + 1) * (ny + 1) + ii * nx + jj
     cell_rays = np.stack([corner(0, 0), corner(0, 1), corner(1, 0), corner(1, 1), centre], axis=2)
-    n_sub = cell_rays.shape[2]
     z = locations[:, 2] if len(locations) else np.zeros(0)
     order = np.lexsort((z, index_ray))
     z, ray = z[order], index_ray[order]
@@ -388,7 +390,9 @@ def _ring_ground(ground: Raster | None, footprint: BaseGeometry, how: str, fallb
     """The lowest or highest ground at the foot of ``footprint``'s walls (``RING_OUT_M`` out)."""
     if ground is None:
         return 0.0
-    rings = [p.exterior for p in shapely.get_parts(footprint.buffer(RING_OUT_M)) if isinstance(p, shapely.Polygon)]
+    rings = [
+        p.exterior for p in shapely.get_parts(footprint.buffer(RING_OUT_M)) if isinstance(p, shapely.Polygon)
+    ]
     if not rings:
         return fallback
     pts = shapely.get_coordinates(shapely.segmentize(shapely.union_all(rings), ground.res))
@@ -478,5 +482,7 @@ def _terrain(
         )
         return None
     hidden = shapely.contains_xy(footprint.buffer(smear_m(mesh) + grid.res), xs, ys)
-    notes.append(f"ground from the mesh's lowest surface (target filled from round it, {DTM_WINDOW_M:.0f} m opening)")
+    notes.append(
+        f"ground from the mesh's lowest surface (target filled from round it, {DTM_WINDOW_M:.0f} m opening)"
+    )
     return Raster(grid.x0, grid.y0, grid.res, _ground_from_surface(cols.lowest, hidden))

@@ -49,13 +49,18 @@ def _clearances(scene: Scene, top_m: float, points: FloatArray) -> FloatArray:
     rung = np.round(ground / COLUMN_GROUND_STEP_M) * COLUMN_GROUND_STEP_M
     out = np.zeros(len(points))
     objects = shapely.union_all(
-        [footprint_all(scene), model.hazards(float(np.min(rung)) - 1.0 - c, top_m + c, ("building", "obstacle"))]
+        [
+            footprint_all(scene),
+            model.hazards(float(np.min(rung)) - 1.0 - c, top_m + c, ("building", "obstacle")),
+        ]
     )
     for value in np.unique(rung):
         sel = rung == value
         terrain = model.hazards(float(value) - COLUMN_GROUND_STEP_M / 2 + c, top_m + c, ("terrain",))
         pts = shapely.points(points[sel])
-        to_terrain = shapely.distance(pts, terrain) + scene.plan.gps_error_m if not terrain.is_empty else np.inf
+        to_terrain = (
+            shapely.distance(pts, terrain) + scene.plan.gps_error_m if not terrain.is_empty else np.inf
+        )
         out[sel] = np.minimum(shapely.distance(pts, objects), to_terrain)
     return out
 
@@ -67,7 +72,11 @@ def _terrain_penalty(scene: Scene, cand: FloatArray) -> FloatArray:
     model = scene.site_model
     c = scene.plan.min_clearance_m
     ring = np.array(
-        [[r * np.cos(a), r * np.sin(a)] for r in (0.5 * (c + 0.5), c + 0.5) for a in np.linspace(0, 2 * np.pi, 12)]
+        [
+            [r * np.cos(a), r * np.sin(a)]
+            for r in (0.5 * (c + 0.5), c + 0.5)
+            for a in np.linspace(0, 2 * np.pi, 12)
+        ]
     )
     out = np.zeros(len(cand))
     floor = layer_floor_m(scene)

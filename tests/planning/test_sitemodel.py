@@ -62,7 +62,11 @@ def test_dsm_heightfield_becomes_solids_with_its_ground_and_a_tree() -> None:
     assert at6.contains(shapely.Point(0.0, -11.0))
     assert not at6.difference(model.target_zone).contains(shapely.Point(0.0, -20.0))
     # heights are rounded up, never down: the crown's 10 m stands to 10 m at least
-    tops = [s.top_m for s in model.solids if s.footprint.contains(shapely.Point(0.0, -11.0)) and s.kind == "obstacle"]
+    tops = [
+        s.top_m
+        for s in model.solids
+        if s.footprint.contains(shapely.Point(0.0, -11.0)) and s.kind == "obstacle"
+    ]
     assert max(tops) >= 10.0
     # flat ground 2 m below a layer does not block it; the tilted ground at 3 m does not either
     assert not model.hazards(2.0, 4.0, ("terrain",)).contains(shapely.Point(-30.0, 0.0))
@@ -94,7 +98,14 @@ def _write_dem(path: Path, origin_lat: float, origin_lon: float) -> None:
     heights = (500.0 + 0.3 * north).astype("float32")
     transform = Affine(res, 0, e - size / 2 * res, 0, -res, n + size / 2 * res)
     with rasterio.open(
-        path, "w", driver="GTiff", height=size, width=size, count=1, dtype="float32", crs="EPSG:32632",
+        path,
+        "w",
+        driver="GTiff",
+        height=size,
+        width=size,
+        count=1,
+        dtype="float32",
+        crs="EPSG:32632",
         transform=transform,
     ) as dst:
         dst.write(heights, 1)
@@ -104,8 +115,17 @@ def test_dem_ground_slopes_the_plan_and_every_leg_clears_it(tmp_path: Path) -> N
     lat, lon = 47.397743, 8.545594
     _write_dem(tmp_path / "dem.tif", lat, lon)
     d = 0.00009  # about 10 m
-    ring = [[lon - d, lat - 0.5 * d], [lon + d, lat - 0.5 * d], [lon + d, lat + 0.5 * d], [lon - d, lat + 0.5 * d]]
-    feature = {"type": "Feature", "properties": {"height": 9}, "geometry": {"type": "Polygon", "coordinates": [ring + [ring[0]]]}}
+    ring = [
+        [lon - d, lat - 0.5 * d],
+        [lon + d, lat - 0.5 * d],
+        [lon + d, lat + 0.5 * d],
+        [lon - d, lat + 0.5 * d],
+    ]
+    feature = {
+        "type": "Feature",
+        "properties": {"height": 9},
+        "geometry": {"type": "Polygon", "coordinates": [ring + [ring[0]]]},
+    }
     (tmp_path / "building.geojson").write_text(
         __import__("json").dumps({"type": "FeatureCollection", "features": [feature]}), encoding="utf-8"
     )
@@ -122,7 +142,9 @@ def test_dem_ground_slopes_the_plan_and_every_leg_clears_it(tmp_path: Path) -> N
     # the building stands on its lowest ground (its south wall, about 5 m south of the origin)
     assert scene.base_m == pytest.approx(-0.3 * 5.5, abs=0.4)
     survey = plan_details(scene).survey
-    assert survey.takeoff.z_m == pytest.approx(model.ground_at(np.array([[survey.takeoff.x_m, survey.takeoff.y_m]]))[0], abs=0.3)
+    assert survey.takeoff.z_m == pytest.approx(
+        model.ground_at(np.array([[survey.takeoff.x_m, survey.takeoff.y_m]]))[0], abs=0.3
+    )
     assert any(p.kind == "terrain" for p in survey.solids)
     for flight in split_survey(survey):
         result = check_flight(flight, survey)
@@ -187,9 +209,7 @@ def test_every_roof_surface_is_a_lawnmower_target() -> None:
 
 def test_obstacle_map_keeps_the_targets_own_dsm_cells_in_the_building_role() -> None:
     mesh = _heightfield(_dsm)
-    scene = dataclasses.replace(
-        make_scene([(box(-10, -6, 10, 6), 0, 9)]), site_mesh=mesh, site_model=None
-    )
+    scene = dataclasses.replace(make_scene([(box(-10, -6, 10, 6), 0, 9)]), site_mesh=mesh, site_model=None)
     omap = obstacle_map(scene, 4.0, 3.0)
     # the DSM's smeared wall (within a cell of the footprint) is building, the crown an obstacle
     assert omap.building.contains(shapely.Point(10.0 + 0.6 * CELL_M, 0.0))
