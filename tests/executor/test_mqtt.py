@@ -248,3 +248,71 @@ async def test_tls_broker_with_a_private_ca(tmp_path: Path) -> None:
             assert bridge.connections == 1
     finally:
         tls_broker.stop()
+
+
+@run_async
+async def test_broker_acl_denying_a_topic_leaves_the_rest_working(tmp_path: Path) -> None:
+    """An ACL that forbids the executor one topic (progress): the broker drops those messages and
+    nothing else changes; status, events and command replies still flow, and the bridge stays up."""
+    import getpass
+    import shutil as _shutil
+
+    from executor_fixtures import MOSQUITTO, free_port
+
+    if not Path(MOSQUITTO).exists() or _shutil.which("mosquitto_passwd") is None:
+        pytest.skip("mosquitto is not installed (make mosquitto)")
+    port = free_port()
+    passwd = tmp_path / "passwd"
+    for i, (user, pw) in enumerate((("op", "s3cret"), ("exec", "e1"))):
+        flags = ["-b", "-c"] if i == 0 else ["-b"]
+        subprocess.run(["mosquitto_passwd", *flags, str(passwd), user, pw], check=True, capture_output=True)
+    acl = tmp_path / "acl"
+    acl.write_text(
+        textwrap.dedent(
+            f"""\
+            user op
+            topic readwrite #
+            user exec
+            topic write {ROOT}/status
+            topic write {ROOT}/event
+            topic write {ROOT}/telemetry
+            topic write {ROOT}/geotag
+            topic write {ROOT}/cmd/reply
+            topic read {ROOT}/cmd
+            """
+        ),
+        encoding="utf-8",
+    )
+    conf = tmp_path / "mosquitto.conf"
+    conf.write_text(
+        f"listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {passwd}\nacl_file {acl}\n"
+        f"persistence false\nuser {getpass.getuser()}\n",
+        encoding="utf-8",
+    )
+    b = Broker(port, "op", "s3cret", conf, None)  # type: ignore[arg-type]
+    b.start()
+    try:
+        hub = Hub(token="tok")
+        hub.set_phase("surveying")
+        executor_login = MqttBroker(hostname="127.0.0.1", port=port, username="exec", password="e1")
+        async with _operator(b) as op:
+            await op.subscribe(f"{ROOT}/#", qos=1)
+            async with MqttBridge(broker=executor_login, vehicle_id=VID, hub=hub) as bridge:
+                await asyncio.wait_for(bridge.connected.wait(), 5)
+                assert (await _next(op.messages, f"{ROOT}/status"))["state"] == "online"
+                hub.report("progress", Progress(phase="surveying", flight=1, photos_done=3, photos_total=9))
+                hub.event("battery_swap", "swap now")
+                # the event (allowed) arrives; the progress (denied) published just before it does not
+                seen: list[str] = []
+                async with asyncio.timeout(10):
+                    async for message in op.messages:
+                        seen.append(str(message.topic))
+                        if message.topic.matches(f"{ROOT}/event"):
+                            break
+                assert f"{ROOT}/progress" not in seen, seen
+                await op.publish(f"{ROOT}/cmd", b'{"command": "pause", "token": "tok", "id": "acl"}', qos=1)
+                reply = CommandReply.model_validate(await _next(op.messages, f"{ROOT}/cmd/reply"))
+                assert reply.accepted and reply.id == "acl"
+                assert bridge.connected.is_set() and bridge.connections == 1
+    finally:
+        b.stop()
