@@ -36,7 +36,7 @@ TERRAIN_QUANTILE = 0.25  # on a slope the lowest layer clears the ground over al
 TERRAIN_LOW_QUANTILE, TERRAIN_HIGH_QUANTILE = 0.1, 0.9
 GROUND_PROBE_OUT_M = 0.5  # a wall's ground is read this far outside it
 TERRAIN_MILD_M = 1.5  # ground varying less than this along the line: the lowest layer clears nearly all of it
-TERRAIN_MARGIN_M = 0.2
+LAYER_FLOOR_MARGIN_M = 0.2
 ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
 MAX_UP_PITCH_DEG = 30.0
 MAX_DOWN_PITCH_DEG = -60.0
@@ -91,7 +91,7 @@ def layer_floor_m(scene: Scene) -> float:
     low, high = np.quantile(along, [TERRAIN_LOW_QUANTILE, TERRAIN_HIGH_QUANTILE])
     ground = float(high if high - low <= TERRAIN_MILD_M else np.quantile(along, TERRAIN_QUANTILE))
     rung = math.ceil(ground / TERRAIN_STEP_M - 1e-9) * TERRAIN_STEP_M
-    return max(scene.base_m + flat, rung + plan.min_clearance_m + TERRAIN_MARGIN_M)
+    return max(scene.base_m + flat, rung + plan.min_clearance_m + LAYER_FLOOR_MARGIN_M)
 
 
 def height_bands(scene: Scene) -> list[tuple[float, float]]:

@@ -63,7 +63,10 @@ class Scene:
     notes: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
-        """A scene made in code (tests, the benchmark) gets its site model from its parts, on flat ground."""
+        """A scene made in code (tests, the benchmark) gets its site model from its parts, on flat ground.
+
+        ``dataclasses.replace`` keeps the model it is given: pass ``site_model=None`` with new parts.
+        """
         if self.site_model is None:
             if self.levels:
                 footprint = shapely.union_all([lv.footprint for lv in self.levels])
