@@ -28,6 +28,7 @@ __all__ = [
     "height_bands",
     "layer_floor_m",
     "plan_layers",
+    "climb_layer",
     "terrain_layers",
 ]
 
@@ -59,13 +60,17 @@ class Layer:
 
     @property
     def dz_down_m(self) -> float:
-        """How far below the flight altitude the layer's lowest row lies (>= 0)."""
-        return max(self.altitude_m - self.resp_lo_m, 0.0)
+        """How far below the flight altitude the layer's lowest row lies (negative: above it).
+
+        Signed, so that a layer flying over all its rows (a climb layer looking down at an uphill
+        wall) is asked to fit them in a frame pitched down, not to reach up to its own altitude.
+        """
+        return self.altitude_m - self.resp_lo_m
 
     @property
     def dz_up_m(self) -> float:
-        """How far above the flight altitude the layer's highest row lies (>= 0)."""
-        return max(self.resp_hi_m - self.altitude_m, 0.0)
+        """How far above the flight altitude the layer's highest row lies (negative: below it)."""
+        return self.resp_hi_m - self.altitude_m
 
 
 def vertical_clearance_m(scene: Scene) -> float:
@@ -254,3 +259,29 @@ def terrain_layers(
         out.append((layer, window))
         k = int(np.searchsorted(ground, window[1]))
     return out
+
+
+CLIMB_DEPTH_FACTOR = 0.5  # a climb layer aims its gimbal at its rows from this fraction of distance_m
+
+
+def climb_layer(scene: Scene, layer: Layer, steps: int) -> Layer | None:
+    """The terrain layer ``layer`` flown ``steps`` half frame steps higher, its gimbal aimed down at
+    the same rows; None above the altitude limit.
+
+    An uphill wall stands where the ground keeps rising outwards: at the altitude that clears the
+    ground at the wall's foot no camera can stand in front of it, since the ground a few metres out
+    is higher still. A higher layer stands over that ground, closer than ``distance_m``, and looks
+    down at the wall (as a pilot flying it by hand would).
+    """
+    plan = scene.plan
+    step = max(
+        2.0 * plan.distance_m * math.tan(math.radians(scene.camera.vfov_deg) / 2.0) * (1.0 - plan.vertical_overlap),
+        0.25,
+    )
+    alt = math.ceil((layer.altitude_m + 0.5 * steps * step) / TERRAIN_STEP_M) * TERRAIN_STEP_M
+    if alt > scene.drone.max_altitude_m:
+        return None
+    depth = max(CLIMB_DEPTH_FACTOR * plan.distance_m, plan.min_clearance_m + plan.gps_error_m)
+    pitch = _pitch_towards(alt, 0.5 * (layer.resp_lo_m + layer.resp_hi_m), depth)
+    slice_z = float(np.clip(alt, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
+    return Layer(float(alt), slice_z, layer.band_lo_m, layer.band_hi_m, pitch, layer.resp_lo_m, layer.resp_hi_m, "climb layer")

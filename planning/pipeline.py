@@ -22,7 +22,14 @@ from tqdm import tqdm
 
 from missions.errors import PlanningError
 from missions.model import MissionKind, Survey
-from planning.altitudes import Layer, band_layers, height_bands, terrain_layers, vertical_clearance_m
+from planning.altitudes import (
+    Layer,
+    band_layers,
+    climb_layer,
+    height_bands,
+    terrain_layers,
+    vertical_clearance_m,
+)
 from planning.boundary import building_at, footprint_all, roof_surfaces
 from planning.fmm import ClearanceGrid, make_grid
 from planning.geometry import FloatArray, closed_arclength, closed_line, interpolate_closed
@@ -50,6 +57,8 @@ GROUND_ROW_M = 0.25  # rows closer than this to the ground are not asked for
 TERRAIN_BLOCK_MARGIN_M = 0.3  # a layer lower than the ground + min clearance + this cannot serve a patch
 GAP_DEPTH_QUANTILE = 0.1  # gap layers are spaced for the walls seen from this close (a robust minimum)
 GAP_VERTICAL_OVERLAP = 0.2  # gap layers: every row is still seen K times, so less layer overlap is needed
+CLIMB_STEPS = 4  # walls a terrain layer leaves short of K views get up to this many higher layers
+FOCUS_TOLERANCE_M = 0.3  # a climb layer's patches: those this close to the short ones of the layer below
 NEAR_WALL_FACTOR = 0.9  # patches short of K views this close (x d) to the path get extra gap layers  # waypoint + gimbal + capture: what one photo costs of the item limit
 
 
@@ -154,6 +163,7 @@ class _LayerContext:
     timer: _Timer
     below_alt_m: float | None = None  # the band's layer below this one (None: the lowest)
     ground_window_m: tuple[float, float] | None = None  # a terrain layer: the ground its patches stand on
+    focus: BaseGeometry | None = None  # a climb layer: only the patches at these points
 
 
 def _layer_patches(
@@ -169,13 +179,16 @@ def _layer_patches(
         keep &= ground < ctx.layer.resp_hi_m - GROUND_ROW_M
         if ctx.ground_window_m is not None:
             keep &= (ground >= ctx.ground_window_m[0]) & (ground < ctx.ground_window_m[1])
+    if ctx.focus is not None and len(patches):
+        keep &= shapely.distance(shapely.points(patches.centres), ctx.focus) < FOCUS_TOLERANCE_M
     if near_only_m is not None and near_to is not None and len(patches):
         keep &= shapely.distance(shapely.points(patches.centres), closed_line(near_to)) < near_only_m
     return Patches(patches.centres[keep], patches.normals[keep], patches.widths[keep])
 
 
 def _rows_down(ctx: _LayerContext, patches: Patches) -> float | FloatArray:
-    """How far below the flight altitude each patch's lowest row lies that this layer answers for.
+    """How far below the flight altitude each patch's lowest row lies that this layer answers for
+    (negative: above it).
 
     On flat ground the layer's own range. On modelled terrain no row lies under the ground, and
     where the layer below cannot fly in front of a patch (the ground rises there), this layer
@@ -190,7 +203,7 @@ def _rows_down(ctx: _LayerContext, patches: Patches) -> float | FloatArray:
         blocked = ctx.below_alt_m < ground + ctx.scene.plan.min_clearance_m + TERRAIN_BLOCK_MARGIN_M
         lo = np.where(blocked, layer.band_lo_m, lo)
     lo = np.maximum(lo, ground)
-    return np.maximum(layer.altitude_m - lo, 0.0)
+    return layer.altitude_m - lo
 
 
 def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.ndarray:
@@ -690,6 +703,7 @@ def _plan_layer(
     near_only_m: float | None = None,
     below_alt_m: float | None = None,
     ground_window_m: tuple[float, float] | None = None,
+    focus: BaseGeometry | None = None,
 ) -> tuple[list[tuple[MissionResult, WallPlan]], list[str], float]:
     """Every mission (one per offset loop) at one layer; also the closest path-to-wall distance."""
     plan = scene.plan
@@ -708,7 +722,7 @@ def _plan_layer(
     closest = math.inf  # closest approach of a path to its wall where some patch lacks views
     obstacles_grid = _lazy_grid(omap.obstacles, region)
     ctx = _LayerContext(
-        scene, layer, walls, omap, grid, obstacles_grid, takeoff, timer, below_alt_m, ground_window_m
+        scene, layer, walls, omap, grid, obstacles_grid, takeoff, timer, below_alt_m, ground_window_m, focus
     )
     for oi, loop in enumerate(loops):
         mid = f"wall-{number:02d}" + (f"-{chr(97 + oi)}" if len(loops) > 1 else "")
@@ -728,6 +742,46 @@ def _plan_layer(
                 if len(dist):
                     closest = min(closest, float(np.quantile(dist, GAP_DEPTH_QUANTILE)))
     return out, notes, closest
+
+
+def _short_points(got: list[tuple[MissionResult, WallPlan]], k: int) -> BaseGeometry | None:
+    """The centres of the patches that a layer's missions leave short of K views (None: none)."""
+    pts = [wp.patches.centres[wp.visibility.sum(axis=0) < k] for _, wp in got if len(wp.patches)]
+    pts = [p for p in pts if len(p)]
+    return shapely.MultiPoint(np.vstack(pts)) if pts else None
+
+
+def _climb(
+    scene: Scene,
+    layer: Layer,
+    window: tuple[float, float],
+    got: list[tuple[MissionResult, WallPlan]],
+    takeoff: FloatArray,
+) -> tuple[list[tuple[float, int, MissionResult, WallPlan]], list[str]]:
+    """Higher layers for the walls a terrain layer leaves short (``planning.altitudes.climb_layer``):
+    each flies only those walls, half a frame step higher, until none is short or ``CLIMB_STEPS``."""
+    out: list[tuple[float, int, MissionResult, WallPlan]] = []
+    notes: list[str] = []
+    short = _short_points(got, scene.plan.k)
+    for steps in range(1, CLIMB_STEPS + 1):
+        if short is None:
+            break
+        high = climb_layer(scene, layer, steps)
+        if high is None:
+            break
+        found, layer_notes, _ = _plan_layer(scene, 0, high, takeoff, ground_window_m=window, focus=short)
+        out += [(high.altitude_m, i, res, wp) for i, (res, wp) in enumerate(found)]
+        notes += layer_notes
+        n_short = len(shapely.get_parts(short))
+        left = _short_points(found, scene.plan.k) if found else short
+        n_left = 0 if left is None else len(shapely.get_parts(left))
+        notes.append(
+            f"terrain layer at {layer.altitude_m:.1f} m: {n_short} wall patch(es) on rising ground short of "
+            f"K views get a climb layer at {high.altitude_m:.1f} m looking down "
+            f"({high.gimbal_pitch_deg:.0f} deg, {len(found)} mission(s), {n_short - n_left} served)"
+        )
+        short = left
+    return out, notes
 
 
 def _suffix(i: int) -> str:
@@ -780,6 +834,9 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
                 f"which the layers below cannot fly over, get a terrain layer at {layer.altitude_m:.1f} m "
                 f"({len(got)} mission(s))"
             )
+            climbed, climb_notes = _climb(scene, layer, window, got, takeoff)
+            planned += climbed
+            notes += [n for n in climb_notes if n not in notes]
         if closest < NEAR_WALL_FACTOR * plan.distance_m:
             # a narrow gap: the frame is short there; extra layers photograph only the walls near it
             fine = [

@@ -91,23 +91,7 @@ def test_geofence_and_altitude_limit(judged, name):
     assert v.max_rel_alt_m <= v.max_altitude_m, f"{v.max_rel_alt_m:.1f} m > limit {v.max_altitude_m:.0f} m"
 
 
-# Known shortfall, kept visible (strict: the test fails the day it passes): on the slope site the
-# top rows of the east wall stand in a 4 m gap between the building and a 24 m neighbour; the
-# planner's column model (0.5 m cells rounded up and out, a cylinder of min clearance) finds no
-# camera position there that the judge's exact mesh distances allow, and sees 94.96 % of the
-# bound against 95 %. See docs/sitemodel.md, "Limits that remain".
-WALL_SITES = [
-    pytest.param(
-        name,
-        marks=pytest.mark.xfail(strict=True, reason="slope site: 94.96 % of the bound, a 4 m gap the column model cannot enter"),
-    )
-    if name == "helsinki-kamppi-slope"
-    else name
-    for name in SITES
-]
-
-
-@pytest.mark.parametrize("name", WALL_SITES)
+@pytest.mark.parametrize("name", SITES)
 def test_wall_seen_by_k_and_share_of_the_bound(judged, name):
     v = judged(name)["verdict"]
     assert v.wall_k >= WALL_K_MIN and v.share_of_bound >= SHARE_OF_BOUND_MIN, (

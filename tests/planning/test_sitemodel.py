@@ -86,8 +86,8 @@ def test_overhang_leaves_the_gap_below_it_free() -> None:
     assert decks and min(s.bottom_m for s in decks) <= 6.0 and max(s.top_m for s in decks) >= 7.0
 
 
-def _write_dem(path: Path, origin_lat: float, origin_lon: float) -> None:
-    """A GeoTIFF in UTM 32N rising 0.3 m per metre northwards around the origin."""
+def _write_dem(path: Path, origin_lat: float, origin_lon: float, rise: float = 0.3) -> None:
+    """A GeoTIFF in UTM 32N rising ``rise`` metres per metre northwards around the origin."""
     from pyproj import Transformer
 
     to_utm = Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
@@ -95,7 +95,7 @@ def _write_dem(path: Path, origin_lat: float, origin_lon: float) -> None:
     size, res = 200, 1.0
     rows = np.arange(size)[:, None] * np.ones((1, size))
     north = (size / 2 - rows - 0.5) * res  # row 0 is the northern edge
-    heights = (500.0 + 0.3 * north).astype("float32")
+    heights = (500.0 + rise * north).astype("float32")
     transform = Affine(res, 0, e - size / 2 * res, 0, -res, n + size / 2 * res)
     with rasterio.open(
         path,
@@ -111,9 +111,10 @@ def _write_dem(path: Path, origin_lat: float, origin_lon: float) -> None:
         dst.write(heights, 1)
 
 
-def test_dem_ground_slopes_the_plan_and_every_leg_clears_it(tmp_path: Path) -> None:
+def _slope_site(tmp_path: Path, rise: float) -> Path:
+    """A 20 x 10 m, 9 m building on the DEM of ``_write_dem``; returns its site file."""
     lat, lon = 47.397743, 8.545594
-    _write_dem(tmp_path / "dem.tif", lat, lon)
+    _write_dem(tmp_path / "dem.tif", lat, lon, rise)
     d = 0.00009  # about 10 m
     ring = [
         [lon - d, lat - 0.5 * d],
@@ -134,7 +135,11 @@ def test_dem_ground_slopes_the_plan_and_every_leg_clears_it(tmp_path: Path) -> N
         "plan: {k: 3, distance_m: 8, min_clearance_m: 2, gps_error_m: 1, roof: true}\n",
         encoding="utf-8",
     )
-    scene = load_scene(tmp_path / "site.yaml")
+    return tmp_path / "site.yaml"
+
+
+def test_dem_ground_slopes_the_plan_and_every_leg_clears_it(tmp_path: Path) -> None:
+    scene = load_scene(_slope_site(tmp_path, 0.3))
     model = scene.site_model
     # the ground is the DEM's: 0.3 m per metre northwards, zero at the origin
     assert model.ground_at(np.array([[0.0, 20.0]]))[0] == pytest.approx(6.0, abs=0.35)
@@ -154,6 +159,57 @@ def test_dem_ground_slopes_the_plan_and_every_leg_clears_it(tmp_path: Path) -> N
             if item.kind.value != "land" and item.kind.value != "takeoff":
                 ground = float(model.ground_at(np.array([[item.x_m, item.y_m]]))[0])
                 assert item.z_m - ground >= survey.plan.min_clearance_m - 1e-6, item
+
+
+def _views_of(point: np.ndarray, normal: np.ndarray, survey, hfov: float, vfov: float, rise: float) -> int:
+    """Photos whose frustum holds ``point`` within 70 deg of ``normal``, 40 m, and whose sight line
+    stays above the plane ground ``z = rise * y`` (the DEM as written, not the planner's model)."""
+    n = 0
+    for m in survey.missions:
+        for ph in m.photos:
+            cam = np.array([ph.x_m, ph.y_m, ph.z_m])
+            v = point - cam
+            dist = float(np.linalg.norm(v))
+            if dist > 40.0 or -(v @ normal) < np.cos(np.radians(70.0)) * dist:
+                continue
+            yaw, pitch = np.radians(ph.heading_deg), np.radians(ph.gimbal_pitch_deg)
+            fwd = np.array([np.sin(yaw) * np.cos(pitch), np.cos(yaw) * np.cos(pitch), np.sin(pitch)])
+            right = np.array([np.cos(yaw), -np.sin(yaw), 0.0])
+            up = np.cross(right, fwd)
+            depth = v @ fwd
+            if depth <= 0 or abs(v @ right) > np.tan(np.radians(hfov / 2)) * depth:
+                continue
+            if abs(v @ up) > np.tan(np.radians(vfov / 2)) * depth:
+                continue
+            line = cam + np.linspace(0.0, 0.95, 40)[:, None] * v
+            if np.all(line[:, 2] > rise * line[:, 1]):
+                n += 1
+    return n
+
+
+def test_uphill_wall_on_a_steep_slope_is_photographed_from_above_its_rising_ground(tmp_path: Path) -> None:
+    # ground rising 0.45 m per metre northwards: the north wall is about 4.5 m high, and the ground
+    # in front of it rises on, so no camera at the height of its foot keeps clearance there
+    rise = 0.45
+    scene = load_scene(_slope_site(tmp_path, rise))
+    survey = plan_details(scene).survey
+    for flight in split_survey(survey):
+        assert check_flight(flight, survey).ok
+    ring = np.asarray(scene.levels[0].footprint.exterior.coords)
+    north_y = float(ring[:, 1].max())
+    top = scene.levels[0].height_m
+    foot = rise * north_y
+    k = survey.plan.k
+    cam = scene.camera
+    counts = [
+        _views_of(np.array([x, north_y + 0.05, z]), np.array([0.0, 1.0, 0.0]), survey, cam.hfov_deg, cam.vfov_deg, rise)
+        for x in np.linspace(-6.0, 6.0, 13)
+        for z in np.linspace(foot + 0.5, top - 0.5, 4)
+    ]
+    # the planner's patches are 1 m columns judged at their centres: a point between two may lack
+    # a view, so the uphill wall is asked for 90 % of its points at >= K and none unseen
+    assert np.mean(np.array(counts) >= k) >= 0.9, counts
+    assert min(counts) >= 1, counts
 
 
 def test_leg_just_over_a_solid_is_refused_vertically() -> None:
