@@ -4,8 +4,8 @@ Reads the run's journal as a file (``dataset.journal``), never through the execu
 """
 
 from dataset.handover import build_dataset
-from dataset.journal import JournalGeotag, read_geotags
+from dataset.journal import read_geotags
 from dataset.matching import MatchResult, match_images
 from dataset.report import DatasetReport
 
-__all__ = ["DatasetReport", "JournalGeotag", "MatchResult", "build_dataset", "match_images", "read_geotags"]
+__all__ = ["DatasetReport", "MatchResult", "build_dataset", "match_images", "read_geotags"]

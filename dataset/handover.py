@@ -27,12 +27,13 @@ import numpy as np
 
 from dataset.card import read_card
 from dataset.colmap import priors_lines, write_colmap_database
-from dataset.journal import JournalGeotag, read_geotags, read_run_survey
+from dataset.journal import read_geotags, read_run_survey
 from dataset.matching import MatchResult, match_images
 from dataset.odm import geo_txt_lines, image_groups_lines
 from dataset.report import DatasetReport, FlightMatch, ImageMatch
 from dataset.tags import write_tags
 from missions.errors import InputError, SurveyFileError
+from missions.geotag import Geotag
 
 __all__ = ["DEFAULT_ACCURACY_M", "build_dataset", "check_output_dir"]
 
@@ -55,7 +56,7 @@ def _accuracy_m(run_dir: Path) -> float:
     return error if error > 0 else DEFAULT_ACCURACY_M
 
 
-def _local_positions(pairs: list[tuple[str, JournalGeotag]], run_dir: Path) -> np.ndarray:
+def _local_positions(pairs: list[tuple[str, Geotag]], run_dir: Path) -> np.ndarray:
     missing = [tag.photo_id for _, tag in pairs if tag.x_m is None or tag.y_m is None or tag.z_m is None]
     if missing:
         raise SurveyFileError(

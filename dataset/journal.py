@@ -3,12 +3,12 @@
 The journal is the executor's file (schema in ``executor/journal.py``: table ``geotags`` with
 ``photo_id``, ``image_number``, ``flight`` and ``record``, the geotag as JSON). This reader
 opens it read-only (``mode=ro``), so a hand-over can never change a run, and validates each
-record with its own pydantic model of the fields it uses: the dataset package depends on the
-file, not on the executor's code.
+record with the contract's model of it: the dataset package depends on the
+file and on the record's contract model (``missions.geotag.Geotag``), not on the executor's code.
 
 A record's ``file_name`` is the camera's own name when the camera reported one
 (``CAMERA_IMAGE_CAPTURED.file_url``, as a MAVLink camera does); otherwise the executor made one
-up as ``IMG_<image_number:04d>.JPG``, and :attr:`JournalGeotag.camera_named` is False.
+up as ``IMG_<image_number:04d>.JPG``, and :attr:`Geotag.camera_named` is False.
 """
 
 from __future__ import annotations
@@ -17,48 +17,16 @@ import json
 import sqlite3
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import ValidationError
 
 from missions.errors import SurveyFileError
+from missions.geotag import Geotag
 from missions.io import survey_from_data
 from missions.model import Survey
 
-__all__ = ["JOURNAL_NAME", "JournalGeotag", "read_geotags", "read_run_survey"]
+__all__ = ["JOURNAL_NAME", "read_geotags", "read_run_survey"]
 
 JOURNAL_NAME = "journal.sqlite"
-
-
-class JournalGeotag(BaseModel):
-    """The fields of one journal geotag record that a dataset needs (others are ignored)."""
-
-    model_config = ConfigDict(frozen=True, extra="ignore")
-
-    photo_id: str
-    image_number: int
-    file_name: str
-    named_by_camera: bool | None = None  # written by the executor since the camera-name field existed
-    flight: int
-    utc: str
-    latitude_deg: float
-    longitude_deg: float
-    altitude_amsl_m: float
-    relative_altitude_m: float
-    camera_yaw_deg: float
-    camera_pitch_deg: float
-    camera_roll_deg: float
-    vehicle_heading_deg: float | None = None
-    mission_id: str | None = None
-    x_m: float | None = None
-    y_m: float | None = None
-    z_m: float | None = None
-
-    @property
-    def camera_named(self) -> bool:
-        """True when the file name came from the camera, not the executor's placeholder (the
-        journal says so; an older journal only by a name other than the placeholder's)."""
-        if self.named_by_camera is not None:
-            return self.named_by_camera
-        return self.file_name != f"IMG_{self.image_number:04d}.JPG"
 
 
 def _connect(run_dir: Path) -> sqlite3.Connection:
@@ -73,7 +41,7 @@ def _connect(run_dir: Path) -> sqlite3.Connection:
         raise SurveyFileError(f"unreadable journal: {exc}", source=str(path)) from exc
 
 
-def read_geotags(run_dir: Path) -> list[JournalGeotag]:
+def read_geotags(run_dir: Path) -> list[Geotag]:
     """Every geotag of the run, in capture order; SurveyFileError when there is none or the file is bad."""
     path = run_dir / JOURNAL_NAME
     db = _connect(run_dir)
@@ -86,7 +54,7 @@ def read_geotags(run_dir: Path) -> list[JournalGeotag]:
     tags = []
     for (record,) in rows:
         try:
-            tags.append(JournalGeotag.model_validate_json(record))
+            tags.append(Geotag.model_validate_json(record))
         except ValidationError as exc:
             raise SurveyFileError(
                 f"a geotag record is malformed: {exc.errors()[0]['msg']}", source=str(path)

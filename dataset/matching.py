@@ -32,8 +32,8 @@ import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
 
 from dataset.card import CardImage
-from dataset.journal import JournalGeotag
 from missions.errors import InputError
+from missions.geotag import Geotag
 
 __all__ = [
     "MIN_TIME_MATCHES",
@@ -58,7 +58,7 @@ TOLERANCE_RANGE_S = (0.5, 2.0)  # EXIF without sub-seconds is off by up to 1 s
 class Match:
     """One geotag with its image file."""
 
-    tag: JournalGeotag
+    tag: Geotag
     image: CardImage
     method: str  # "file_url" or "time"
     residual_s: float | None  # geotag time - (image time + offset), time matches only
@@ -82,12 +82,12 @@ class MatchResult:
     """Every match, the geotags with no image, the images with no geotag, and each flight's clock."""
 
     matches: tuple[Match, ...]
-    missing: tuple[JournalGeotag, ...]
+    missing: tuple[Geotag, ...]
     extra: tuple[CardImage, ...]
     flights: tuple[FlightClock, ...]
 
 
-def utc_seconds(tag: JournalGeotag) -> float:
+def utc_seconds(tag: Geotag) -> float:
     """POSIX seconds of a geotag's UTC time."""
     return datetime.fromisoformat(tag.utc.replace("Z", "+00:00")).timestamp()
 
@@ -160,8 +160,8 @@ def solve_clock_offset(
 
 
 def _by_name(
-    flight: int, tags: list[JournalGeotag], images: dict[str, CardImage], used: set[str]
-) -> tuple[list[Match], list[JournalGeotag], FlightClock] | None:
+    flight: int, tags: list[Geotag], images: dict[str, CardImage], used: set[str]
+) -> tuple[list[Match], list[Geotag], FlightClock] | None:
     """Name matches of a flight, or None when no geotag of it finds its file (then: by time)."""
     named = [t for t in tags if t.camera_named]
     found = [t for t in named if PurePosixPath(t.file_name).name in images]
@@ -180,8 +180,8 @@ def _by_name(
 
 
 def _by_time(
-    flight: int, tags: list[JournalGeotag], pool: list[CardImage], reference_s: float | None
-) -> tuple[list[Match], list[JournalGeotag], FlightClock]:
+    flight: int, tags: list[Geotag], pool: list[CardImage], reference_s: float | None
+) -> tuple[list[Match], list[Geotag], FlightClock]:
     """Time matches of a flight against the images not matched yet."""
     timed = [img for img in pool if img.time_s is not None]
     if not tags or not timed:
@@ -201,14 +201,14 @@ def _by_time(
     return matches, missing, clock
 
 
-def match_images(tags: Sequence[JournalGeotag], images: Sequence[CardImage]) -> MatchResult:
+def match_images(tags: Sequence[Geotag], images: Sequence[CardImage]) -> MatchResult:
     """Pair geotags and images flight by flight (see the module docstring)."""
     unique = {img.path.name: img for img in images if img.name == img.path.name}
     used: set[str] = set()
     matches: list[Match] = []
-    missing: list[JournalGeotag] = []
+    missing: list[Geotag] = []
     clocks: dict[int, FlightClock] = {}
-    by_time: dict[int, list[JournalGeotag]] = {}
+    by_time: dict[int, list[Geotag]] = {}
     for flight in sorted({t.flight for t in tags}):
         flight_tags = [t for t in tags if t.flight == flight]
         named = _by_name(flight, flight_tags, unique, used)

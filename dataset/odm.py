@@ -6,8 +6,8 @@ altitude AMSL in metres, angles in degrees (pitch -90 = nadir, as ODM reads DJI'
 in metres. ``image_groups.txt`` (ODM's split-merge groups): ``name group``, one group per
 flight, so a flight flown in different light or after a battery swap stays together.
 
->>> from dataset.journal import JournalGeotag
->>> tag = JournalGeotag(photo_id="w1", image_number=1, file_name="IMG_00001.jpg", flight=2,
+>>> from missions.geotag import Geotag
+>>> tag = Geotag(photo_id="w1", image_number=1, file_name="IMG_00001.jpg", flight=2,
 ...     utc="2026-01-01T00:00:00Z", latitude_deg=47.0, longitude_deg=8.0, altitude_amsl_m=510.0,
 ...     relative_altitude_m=20.0, camera_yaw_deg=90.0, camera_pitch_deg=-10.0, camera_roll_deg=0.0)
 >>> geo_txt_lines([("DJI_0042.JPG", tag)], accuracy_m=2.0)
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from dataset.journal import JournalGeotag
+from missions.geotag import Geotag
 
 __all__ = ["geo_txt_lines", "group_name", "image_groups_lines"]
 
@@ -30,7 +30,7 @@ def group_name(flight: int) -> str:
     return f"flight-{flight:02d}"
 
 
-def geo_txt_lines(pairs: Sequence[tuple[str, JournalGeotag]], *, accuracy_m: float) -> list[str]:
+def geo_txt_lines(pairs: Sequence[tuple[str, Geotag]], *, accuracy_m: float) -> list[str]:
     """The lines of ``geo.txt`` for (image name, geotag) pairs, projection first."""
     lines = ["EPSG:4326"]
     for name, tag in pairs:
@@ -42,6 +42,6 @@ def geo_txt_lines(pairs: Sequence[tuple[str, JournalGeotag]], *, accuracy_m: flo
     return lines
 
 
-def image_groups_lines(pairs: Sequence[tuple[str, JournalGeotag]]) -> list[str]:
+def image_groups_lines(pairs: Sequence[tuple[str, Geotag]]) -> list[str]:
     """The lines of ``image_groups.txt``: each image's flight."""
     return [f"{name} {group_name(tag.flight)}" for name, tag in pairs]

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dataset.card import ExiftoolError, exiftool_helper
-from dataset.journal import JournalGeotag
+from missions.geotag import Geotag
 
 __all__ = ["dji_degrees", "geotag_fields", "write_tags"]
 
@@ -29,7 +29,7 @@ def dji_degrees(compass_deg: float) -> float:
     return (compass_deg + 180.0) % 360.0 - 180.0
 
 
-def geotag_fields(tag: JournalGeotag) -> dict[str, str]:
+def geotag_fields(tag: Geotag) -> dict[str, str]:
     """The exiftool assignments of one geotag (values as text, exactly as written)."""
     lat, lon, alt = tag.latitude_deg, tag.longitude_deg, tag.altitude_amsl_m
     heading = tag.vehicle_heading_deg if tag.vehicle_heading_deg is not None else tag.camera_yaw_deg
@@ -50,7 +50,7 @@ def geotag_fields(tag: JournalGeotag) -> dict[str, str]:
     }
 
 
-def write_tags(pairs: Sequence[tuple[Path, JournalGeotag]]) -> None:
+def write_tags(pairs: Sequence[tuple[Path, Geotag]]) -> None:
     """Write each geotag into its file (one exiftool process for all)."""
     import exiftool.exceptions
 

@@ -12,10 +12,11 @@ way home), ``geotags``, ``journal`` (SQLite WAL), ``control`` (command hub, cont
 
 from executor.api import Session, fly, resume_survey, run_survey
 from executor.flight import FlightOptions, FlightRunner, Phase, select_phase
-from executor.geotags import Geotag, export_all
+from executor.geotags import export_all
 from executor.journal import Journal
 from executor.settings import ExecutorSettings, load_settings
 from executor.survey_run import RunSummary, SurveyRunner, load_survey
+from missions.geotag import Geotag
 
 __all__ = [
     "ExecutorSettings",

@@ -42,7 +42,6 @@ from executor.abort import gimbal_state_before, remainder_items, safe_home_items
 from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo, photo_slots
 from executor.control import Hub
 from executor.geotags import (
-    Geotag,
     angle_diff_deg,
     capture_fields,
     image_top_heading_deg,
@@ -60,6 +59,7 @@ from executor.upload import upload_verified
 from executor.watchdog import StallWatch
 from missions.errors import FlightError
 from missions.geodesy import distance_m
+from missions.geotag import Geotag
 from missions.mavlink_items import Command as Cmd
 from missions.mavlink_items import RawItem, flight_items
 from missions.model import Flight, Survey

@@ -25,15 +25,12 @@ import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
-
-from pydantic import BaseModel, ConfigDict
 
 from missions.geodesy import LocalFrame, distance_m
+from missions.geotag import Geotag
 from missions.model import Survey
 
 __all__ = [
-    "Geotag",
     "capture_fields",
     "export_all",
     "geo_txt_lines",
@@ -42,41 +39,6 @@ __all__ = [
     "write_csv",
     "write_geo_txt",
 ]
-
-
-class Geotag(BaseModel):
-    """One photo's record as the journal keeps it and MQTT publishes it."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    photo_id: str
-    image_number: int
-    file_name: str
-    named_by_camera: bool = False  # file_name is the one the camera reported (CAMERA_IMAGE_CAPTURED.file_url)
-    flight: int
-    utc: str
-    latitude_deg: float
-    longitude_deg: float
-    altitude_amsl_m: float
-    relative_altitude_m: float
-    camera_yaw_deg: float
-    camera_pitch_deg: float
-    camera_roll_deg: float
-    vehicle_heading_deg: float | None = None
-    source: Literal["camera", "telemetry"] = "camera"
-    mission_id: str | None = None
-    planned_latitude_deg: float | None = None
-    planned_longitude_deg: float | None = None
-    planned_relative_altitude_m: float | None = None
-    planned_heading_deg: float | None = None
-    planned_gimbal_pitch_deg: float | None = None
-    error_horizontal_m: float | None = None
-    error_vertical_m: float | None = None
-    error_heading_deg: float | None = None
-    error_gimbal_pitch_deg: float | None = None
-    x_m: float | None = None
-    y_m: float | None = None
-    z_m: float | None = None
 
 
 def quaternion_to_euler_deg(q: Sequence[float]) -> tuple[float, float, float]:

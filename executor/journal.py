@@ -26,8 +26,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from executor.geotags import Geotag
 from missions.errors import SurveyFileError
+from missions.geotag import Geotag
 
 __all__ = ["JOURNAL_NAME", "Journal"]
 

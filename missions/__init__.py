@@ -13,6 +13,7 @@ from missions.errors import (
     SplitError,
     SurveyFileError,
 )
+from missions.geotag import Geotag
 from missions.model import (
     SCHEMA_VERSION,
     Camera,
@@ -42,6 +43,7 @@ __all__ = [
     "FlightItem",
     "FlightItemKind",
     "GeoPoint",
+    "Geotag",
     "InputError",
     "ItemKind",
     "Mission",

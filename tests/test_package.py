@@ -127,7 +127,6 @@ PUBLIC = {
     ],
     "dataset": [
         "DatasetReport",
-        "JournalGeotag",
         "MatchResult",
         "build_dataset",
         "match_images",
@@ -155,6 +154,7 @@ KEPT = {
         "FlightItem",
         "FlightItemKind",
         "GeoPoint",
+        "Geotag",
         "InputError",
         "ItemKind",
         "Mission",

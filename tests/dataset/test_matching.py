@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from dataset.card import CardImage
-from dataset.journal import JournalGeotag
 from dataset.matching import match_images, solve_clock_offset
+from missions.geotag import Geotag
 
 T0 = 1_800_000_000.0
 
@@ -24,8 +24,8 @@ def test_doctests(name: str) -> None:
     assert result.attempted > 0 and result.failed == 0
 
 
-def _tag(n: int, t: float, flight: int = 1, name: str | None = None) -> JournalGeotag:
-    return JournalGeotag(
+def _tag(n: int, t: float, flight: int = 1, name: str | None = None) -> Geotag:
+    return Geotag(
         photo_id=f"p{n}",
         image_number=n,
         file_name=name or f"IMG_{n:04d}.JPG",  # the executor's placeholder: no camera name

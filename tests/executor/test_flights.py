@@ -27,10 +27,10 @@ from executor_fixtures import Broker, angle_close, make_survey, run_async
 
 from executor import run_survey
 from executor.flight import FlightOptions
-from executor.geotags import Geotag
 from executor.journal import Journal
 from missions.errors import FlightError
 from missions.geodesy import distance_m
+from missions.geotag import Geotag
 from missions.model import Survey
 from simulator.testing import RunningSimulator, running_simulator
 

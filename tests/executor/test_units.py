@@ -14,7 +14,7 @@ import executor
 from executor.abort import remainder_items, safe_home_items
 from executor.control import Hub
 from executor.flight import Inputs, Phase, select_phase
-from executor.geotags import Geotag, export_all, geo_txt_lines, quaternion_to_euler_deg
+from executor.geotags import export_all, geo_txt_lines, quaternion_to_euler_deg
 from executor.journal import Journal
 from executor.link import PxMode, Snapshot, decode_px4_mode
 from executor.preflight import check_battery, check_fence_and_altitude, check_vehicle
@@ -22,6 +22,7 @@ from executor.settings import load_settings
 from executor.timing import remaining_time_s
 from executor.upload import items_match, to_mavsdk
 from missions.errors import FlightError, InputError, SafetyError, SurveyFileError
+from missions.geotag import Geotag
 from missions.mavlink_items import Command, flight_items
 from missions.model import Survey
 from missions.split import split_survey

@@ -132,7 +132,8 @@ def test_coverage_patches_sit_on_their_surface_and_are_coloured_by_count(planned
 
 def _run_folder(planned: Path, run: Path) -> list[object]:
     """A run folder as the executor leaves it (survey.json, geotags.csv): photos taken 0..3 m off."""
-    from executor.geotags import Geotag, write_csv
+    from executor.geotags import write_csv
+    from missions.geotag import Geotag
 
     survey = load_survey(planned / "survey.json")
     run.mkdir(parents=True)
