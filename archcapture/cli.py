@@ -35,7 +35,7 @@ COMMAND_MODULES = (
 
 def _write_view(planned: Any) -> None:
     """``plan``'s hook: the planner's scene and 3-D check, as the viewer's types, to the 3-D view."""
-    from viewer.inputs import Coverage, Solid, ViewInput
+    from viewer.inputs import Coverage, ViewInput
     from viewer.view import write_planned_view
 
     scene, check = planned.scene, planned.check
@@ -47,8 +47,8 @@ def _write_view(planned: Any) -> None:
     )
     view = ViewInput(
         planned.survey,
-        building=tuple(Solid(s.footprint, s.min_height_m, s.height_m, s.label) for s in scene.levels),
-        obstacles=tuple(Solid(s.footprint, s.min_height_m, s.height_m, s.label) for s in scene.obstacles),
+        building=scene.levels,
+        obstacles=scene.obstacles,
         building_mesh=scene.building_mesh,
         site_mesh=scene.site_mesh,
         coverage=coverage,

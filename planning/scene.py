@@ -24,24 +24,10 @@ from planning.sitemodel import SiteModel, build_site_model
 __all__ = ["Level", "Obstacle", "Scene", "load_scene"]
 
 
-@dataclass(frozen=True)
-class Level:
-    """One level or building part: a footprint extruded from ``min_height_m`` to ``height_m``."""
-
-    footprint: shapely.Polygon | shapely.MultiPolygon  # local metres; holes are courtyards
-    min_height_m: float
-    height_m: float
-    label: str = ""
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """Something the vehicle must keep clear of: a tree, a pole, a neighbouring building."""
-
-    footprint: shapely.Polygon | shapely.MultiPolygon
-    min_height_m: float
-    height_m: float
-    label: str = ""
+# The site's parts are missions' one type (``missions.site.SitePart``: a local footprint extruded
+# between two heights); these names say which role a part plays in a scene.
+Level = SitePart  # a level or building part of the target; holes in its footprint are courtyards
+Obstacle = SitePart  # something the vehicle keeps clear of: a tree, a pole, a neighbouring building
 
 
 @dataclass(frozen=True)

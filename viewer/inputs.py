@@ -10,24 +10,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-import shapely
 import trimesh
 
 from missions.model import Survey
+from missions.site import SitePart
 
 __all__ = ["Coverage", "Solid", "ViewInput"]
 
 FloatArray = npt.NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class Solid:
-    """A footprint (local metres) extruded from ``min_height_m`` to ``height_m``: a level or an obstacle."""
-
-    footprint: shapely.Polygon | shapely.MultiPolygon
-    min_height_m: float
-    height_m: float
-    label: str = ""
+Solid = SitePart  # a level or an obstacle: missions' footprint extruded between two heights
 
 
 @dataclass(frozen=True)

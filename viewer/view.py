@@ -14,7 +14,7 @@ from missions.io import load_survey
 from missions.model import Survey
 from missions.site import read_site
 from viewer.glb import build_scene, write_glb
-from viewer.inputs import Solid, ViewInput
+from viewer.inputs import ViewInput
 from viewer.page import write_page
 from viewer.run import add_run, read_geotags, read_track
 
@@ -88,10 +88,8 @@ def site_view(survey: Survey, folder: Path) -> ViewInput:
                 break
             return ViewInput(
                 survey,
-                building=tuple(Solid(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.building),
-                obstacles=tuple(
-                    Solid(p.footprint, p.min_height_m, p.height_m, p.label) for p in geo.obstacles
-                ),
+                building=geo.building,
+                obstacles=geo.obstacles,
                 building_mesh=geo.building_mesh,
                 site_mesh=geo.site_mesh,
             )
