@@ -75,4 +75,5 @@ class LocalFrame:
 
     def amsl(self, z_m: npt.ArrayLike) -> FloatArray:
         """Height above sea level of a local height."""
-        return np.asarray(z_m, float) + self.altitude_amsl_m
+        out: FloatArray = np.asarray(z_m, float) + self.altitude_amsl_m
+        return out

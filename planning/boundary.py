@@ -63,7 +63,9 @@ def slice_mesh(mesh: trimesh.Trimesh, z: float, *, close_open: bool = True) -> M
     are thickened into thin walls, and with ``close_open`` small gaps are bridged and the
     enclosed area filled, so a wall with a missing face still blocks the way.
     """
-    segs = trimesh.intersections.mesh_plane(mesh, plane_normal=[0.0, 0.0, 1.0], plane_origin=[0.0, 0.0, z])
+    segs = trimesh.intersections.mesh_plane(  # type: ignore[no-untyped-call]  # trimesh ships no hints here
+        mesh, plane_normal=[0.0, 0.0, 1.0], plane_origin=[0.0, 0.0, z]
+    )
     if len(segs) == 0:
         return MeshSlice(EMPTY, 0, 0)
     # snap the section's end points so shared vertices of neighbouring faces meet exactly

@@ -23,6 +23,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -134,7 +135,7 @@ def _level_patches(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 def _mesh_patches(mesh: trimesh.Trimesh, seed: int) -> tuple[FloatArray, FloatArray, FloatArray]:
     wall = np.abs(mesh.face_normals[:, 2]) < 0.3
-    sub = mesh.submesh([np.flatnonzero(wall)], append=True)
+    sub = cast(trimesh.Trimesh, mesh.submesh([np.flatnonzero(wall)], append=True))  # append: one mesh
     count = max(int(sub.area / PATCH_SIZE_M**2), 1)
     pts, face = trimesh.sample.sample_surface(sub, count, seed=seed)
     return np.asarray(pts), np.asarray(sub.face_normals[face]), np.full(count, sub.area / count)
@@ -197,7 +198,7 @@ def scene_mesh(scene: Scene) -> trimesh.Trimesh:
         parts += _extrude(ob.footprint, ob.min_height_m, ob.height_m)
     if scene.site_mesh is not None:
         parts.append(scene.site_mesh)
-    return trimesh.util.concatenate(parts)
+    return cast(trimesh.Trimesh, trimesh.util.concatenate(parts))
 
 
 @dataclass(frozen=True)
@@ -324,7 +325,7 @@ def roof_patches_3d(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
         up = mesh.face_normals[:, 2] > 0.7
         if not up.any():
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
-        sub = mesh.submesh([np.flatnonzero(up)], append=True)
+        sub = cast(trimesh.Trimesh, mesh.submesh([np.flatnonzero(up)], append=True))  # append: one mesh
         count = max(int(sub.area / PATCH_SIZE_M**2), 1)
         pts, face = trimesh.sample.sample_surface(sub, count, seed=scene.plan.seed)
         return np.asarray(pts), np.asarray(sub.face_normals[face]), np.full(count, sub.area / count)

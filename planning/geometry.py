@@ -76,7 +76,8 @@ def interpolate_closed(points: FloatArray, s: npt.ArrayLike) -> FloatArray:
     idx = np.clip(np.searchsorted(cum, s_arr, side="right") - 1, 0, len(points) - 1)
     seg_len = cum[idx + 1] - cum[idx]
     t = np.where(seg_len > 0, (s_arr - cum[idx]) / np.where(seg_len > 0, seg_len, 1.0), 0.0)
-    return loop[idx] + (loop[idx + 1] - loop[idx]) * t[:, None]
+    out: FloatArray = loop[idx] + (loop[idx + 1] - loop[idx]) * t[:, None]
+    return out
 
 
 def segment_clearance(a: FloatArray, b: FloatArray, hazard: BaseGeometry) -> FloatArray:
@@ -122,7 +123,8 @@ def segments_intersect_any(
 
 def heading_to_compass(theta_rad: npt.ArrayLike) -> FloatArray:
     """Compass degrees (0 north, clockwise) of math angles (0 east, counter-clockwise)."""
-    return np.mod(90.0 - np.degrees(np.asarray(theta_rad, float)), 360.0)
+    out: FloatArray = np.mod(90.0 - np.degrees(np.asarray(theta_rad, float)), 360.0)
+    return out
 
 
 def edges_of(geom: BaseGeometry | None) -> tuple[FloatArray, FloatArray]:

@@ -63,8 +63,9 @@ def insert_vertices(path: FloatArray, s_new: FloatArray) -> FloatArray:
     return interpolate_closed(path, s_all)
 
 
-def _between(path: FloatArray, s_a: float, s_b: float) -> FloatArray:
-    """Vertices of the closed path strictly between arc positions s_a and s_b (going forward)."""
+def _between(path: FloatArray, s_a: float, s_b: float) -> tuple[FloatArray, FloatArray]:
+    """Vertices of the closed path strictly between arc positions s_a and s_b (going forward), and
+    their arc positions."""
     cum = closed_arclength(path)[:-1]
     total = closed_arclength(path)[-1]
     span = (s_b - s_a) % total

@@ -59,7 +59,8 @@ def obstacle_map(scene: Scene, altitude: float, vertical_clearance: float) -> Ob
     below = min(vertical_clearance, scene.plan.min_clearance_m + VERTICAL_ERROR_M)
     lo, hi = altitude - below, altitude + vertical_clearance
     terrain_lo = altitude - scene.plan.min_clearance_m - TERRAIN_MARGIN_M
-    declared, sensed = [], []
+    declared: list[BaseGeometry] = []
+    sensed: list[BaseGeometry] = []
     for solid in model.standing(lo, hi, ("obstacle",)):
         (declared if solid.declared else sensed).append(solid.footprint)
     sensed += [solid.footprint for solid in model.standing(terrain_lo, hi, ("terrain",))]

@@ -30,8 +30,9 @@ from planning.altitudes import (
     terrain_layers,
     vertical_clearance_m,
 )
-from planning.boundary import building_at, footprint_all, roof_surfaces
+from planning.boundary import building_at, roof_surfaces
 from planning.fmm import ClearanceGrid, make_grid
+from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tour_through, tours
 from planning.geometry import FloatArray, closed_arclength, closed_line, interpolate_closed
 from planning.legs import FlownItem, Legs, access_route, leg_is_clear, order_and_legs
 from planning.obstacles import ObstacleMap, obstacle_map
@@ -44,9 +45,6 @@ from planning.solvers import Selection, paper_photo_count, solve
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff, column_hazards
 from planning.visibility import Candidates, HeightOccluder, candidates, visibility_matrix
-from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tour_through, tours
-from planning.legs import Legs
-from planning.patches import Patches
 
 __all__ = ["GRID_MARGIN_M", "PlanDetails", "WallPlan", "plan_details", "plan_survey"]
 
@@ -203,7 +201,8 @@ def _rows_down(ctx: _LayerContext, patches: Patches) -> float | FloatArray:
         blocked = ctx.below_alt_m < ground + ctx.scene.plan.min_clearance_m + TERRAIN_BLOCK_MARGIN_M
         lo = np.where(blocked, layer.band_lo_m, lo)
     lo = np.maximum(lo, ground)
-    return layer.altitude_m - lo
+    rows: FloatArray = layer.altitude_m - lo
+    return rows
 
 
 def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.ndarray:

@@ -10,6 +10,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -17,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from shapely.geometry.base import BaseGeometry
 
@@ -45,7 +47,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _fill(ax: Axes, geom: BaseGeometry, **kw: object) -> None:
+def _fill(ax: Axes, geom: BaseGeometry, **kw: Any) -> None:
     for poly in as_polygons(geom):
         x, y = poly.exterior.xy
         ax.fill(x, y, **kw)
@@ -54,7 +56,7 @@ def _fill(ax: Axes, geom: BaseGeometry, **kw: object) -> None:
             ax.fill(hx, hy, color="white")
 
 
-def _loop(ax: Axes, pts: np.ndarray, closed: bool = True, **kw: object) -> None:
+def _loop(ax: Axes, pts: np.ndarray, closed: bool = True, **kw: Any) -> None:
     if len(pts) == 0:
         return
     p = np.vstack([pts, pts[:1]]) if closed else pts
@@ -221,7 +223,7 @@ def plot_overview(path: Path, survey: Survey, footprint: BaseGeometry) -> Path:
     ax.scatter(
         [survey.takeoff.x_m], [survey.takeoff.y_m], marker="^", color="tab:green", s=70, label="take-off"
     )
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(lo, hi))
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=Normalize(lo, hi))
     fig.colorbar(sm, cax=fig.add_axes(COLORBAR_RECT), label="mission altitude (m)")
     ax.set_title(f"{survey.name}: {len(survey.missions)} missions, {len(survey.photo_ids)} photos", y=TITLE_Y)
     _frame_on(ax, fence)

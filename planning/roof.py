@@ -54,7 +54,9 @@ def lawnmower(roof: BaseGeometry, camera: Camera, plan: PlanSettings, height_abo
     xmin, ymin, xmax, ymax = local.bounds
     n_lines = max(1, math.ceil((ymax - ymin) / line_spacing))
     first = ymin + ((ymax - ymin) - (n_lines - 1) * line_spacing) / 2.0
-    positions, headings, line_idx = [], [], []
+    positions: list[FloatArray] = []
+    headings: list[FloatArray] = []
+    line_idx: list[np.ndarray] = []
     for i in range(n_lines):
         y = first + i * line_spacing
         strip = local.intersection(

@@ -68,7 +68,8 @@ class Selection:
 
 def demand(a: BoolMatrix, k: int) -> npt.NDArray[np.int64]:
     """Views each patch can get at most, capped at K: the best any selection can do."""
-    return np.minimum(a.sum(axis=0), k).astype(np.int64)
+    out: npt.NDArray[np.int64] = np.minimum(a.sum(axis=0), k).astype(np.int64)
+    return out
 
 
 def deficit(a: BoolMatrix, chosen: npt.ArrayLike, k: int) -> float:
@@ -309,14 +310,16 @@ def solve_ga(
     def decode(pop: np.ndarray) -> np.ndarray:
         p = np.clip(np.round(pop[:, :n] / total * n_pos).astype(int), 0, n_pos - 1) % n_pos
         h = np.clip(np.round(pop[:, n:]).astype(int), 0, counts_per_pos[p] - 1)
-        return starts[p] + h
+        genes: np.ndarray = starts[p] + h
+        return genes
 
     def fitness(pop: np.ndarray) -> np.ndarray:
         idx = decode(pop)
         counts = np.zeros((len(pop), a.shape[1]), np.int64)
         for g in range(n):
             counts += a[idx[:, g]]
-        return (k - np.minimum(counts, k)).sum(axis=1).astype(float)
+        cost: np.ndarray = (k - np.minimum(counts, k)).sum(axis=1).astype(float)
+        return cost
 
     pop = rng.uniform(lo, hi, size=(GA_POPULATION, 2 * n))
     pop[:, :n] = np.sort(pop[:, :n], axis=1)

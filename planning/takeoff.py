@@ -120,15 +120,15 @@ def choose_takeoff(scene: Scene, top_m: float) -> tuple[FloatArray, str]:
         cand = interpolate_closed(pts, s)
         start = int(np.argmin(cand[:, 1] - 1e-3 * cand[:, 0]))
         cand = np.roll(cand, -start, axis=0)
-        clear = _clearances(scene, top_m, cand)
-        score = np.where(clear >= need, np.minimum(clear, COMFORT_CLEARANCE_M), -np.inf)
+        clears = _clearances(scene, top_m, cand)
+        score = np.where(clears >= need, np.minimum(clears, COMFORT_CLEARANCE_M), -np.inf)
         if scene.site_model.has_terrain:
             score = score - _terrain_penalty(scene, cand)
         best = int(np.argmax(score))
         if np.isfinite(score[best]):
             return (
                 cand[best],
-                f"take-off point chosen {scene.plan.distance_m + extra:.0f} m out ({clear[best]:.1f} m clearance)",
+                f"take-off point chosen {scene.plan.distance_m + extra:.0f} m out ({clears[best]:.1f} m clearance)",
             )
     raise PlanningError(
         "no take-off point with a clear column found around the building; give one in the site file (takeoff)"

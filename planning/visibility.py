@@ -67,7 +67,7 @@ def candidates(
     """
     total = float(closed_arclength(path)[-1])
     n = max(int(math.floor(total / step_m)), 1)
-    s = np.arange(n) * (total / n)
+    s: FloatArray = np.arange(n, dtype=np.float64) * (total / n)
     pos = interpolate_closed(path, s)
     return pose_fans(pos, s, targets, max_view_angle_deg, patches, max_range_m)
 
@@ -249,4 +249,5 @@ def visibility_matrix(
         up = np.arctan2(dz_up_m, np.maximum(depth, 1e-9))
         down = np.arctan2(dz_down_m, np.maximum(depth, 1e-9))
         seen &= (up <= pitch + half) & (down <= half - pitch)
-    return seen
+    out: npt.NDArray[np.bool_] = seen
+    return out

@@ -205,7 +205,8 @@ def linear_rgba(srgb: np.ndarray) -> np.ndarray:
     c = np.asarray(srgb, float) / 255.0
     lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
     lin[..., 3] = c[..., 3]
-    return np.round(lin * 255.0).astype(np.uint8)
+    out: np.ndarray = np.round(lin * 255.0).astype(np.uint8)
+    return out
 
 
 def vertex_painted(mesh: trimesh.Trimesh, srgb: np.ndarray) -> trimesh.Trimesh:
