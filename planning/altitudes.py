@@ -261,10 +261,11 @@ def terrain_layers(
     return out
 
 
-CLIMB_DEPTH_FACTOR = 0.5  # a climb layer aims its gimbal at its rows from this fraction of distance_m
+CLIMB_DEPTH_FACTOR = 0.5  # a climb layer aims its gimbal at its rows from this fraction of distance_m,
+# unless told where its cameras will stand
 
 
-def climb_layer(scene: Scene, layer: Layer, steps: int) -> Layer | None:
+def climb_layer(scene: Scene, layer: Layer, steps: int, depth_m: float | None = None) -> Layer | None:
     """The terrain layer ``layer`` flown ``steps`` half frame steps higher, its gimbal aimed down at
     the same rows; None above the altitude limit.
 
@@ -281,7 +282,9 @@ def climb_layer(scene: Scene, layer: Layer, steps: int) -> Layer | None:
     alt = math.ceil((layer.altitude_m + 0.5 * steps * step) / TERRAIN_STEP_M) * TERRAIN_STEP_M
     if alt > scene.drone.max_altitude_m:
         return None
-    depth = max(CLIMB_DEPTH_FACTOR * plan.distance_m, plan.min_clearance_m + plan.gps_error_m)
+    if depth_m is None:
+        depth_m = CLIMB_DEPTH_FACTOR * plan.distance_m
+    depth = max(depth_m, plan.min_clearance_m + plan.gps_error_m)
     pitch = _pitch_towards(alt, 0.5 * (layer.resp_lo_m + layer.resp_hi_m), depth)
     slice_z = float(np.clip(alt, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
     return Layer(float(alt), slice_z, layer.band_lo_m, layer.band_hi_m, pitch, layer.resp_lo_m, layer.resp_hi_m, "climb layer")

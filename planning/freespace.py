@@ -30,7 +30,7 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
-from planning.fmm import FORBID_MARGIN_M, ClearanceGrid, fm2_route
+from planning.fmm import FORBID_MARGIN_M, GRID_RESOLUTION_M, ClearanceGrid, fm2_route, nearest_distance
 from planning.geometry import FloatArray, closed_arclength, interpolate_closed
 from planning.legs import FlownItem, leg_is_clear
 from planning.obstacles import ObstacleMap
@@ -43,6 +43,7 @@ __all__ = [
     "Tour",
     "free_candidates",
     "free_space",
+    "free_view_depths",
     "normal_depths",
     "shrunk_note",
     "tour_through",
@@ -104,6 +105,35 @@ def _cells(grid: ClearanceGrid, pts: FloatArray) -> tuple[np.ndarray, np.ndarray
     j = np.clip(np.round((pts[..., 0] - grid.x0) / grid.res).astype(int), 0, nx - 1)
     i = np.clip(np.round((pts[..., 1] - grid.y0) / grid.res).astype(int), 0, ny - 1)
     return i, j
+
+
+def free_view_depths(
+    hazards: shapely.Geometry, patches: Patches, distance_m: float, min_clearance_m: float
+) -> FloatArray:
+    """Per patch, how far out in front of it (along its normal) the first camera position a
+    free-space plan would try keeps min clearance from ``hazards``: frontal first, else the least
+    oblique ray; inf where none does. Exact distances at a few hundred points, no raster, so a
+    layer can be judged (and its gimbal aimed) before it is planned."""
+    depth = np.full(len(patches), np.inf)
+    if not len(patches):
+        return depth
+    ts = _distances(distance_m, min_clearance_m)
+    need = min_clearance_m + 0.5 * GRID_RESOLUTION_M + FORBID_MARGIN_M
+    for angle in (0.0, *OBLIQUE_DEG):
+        todo = ~np.isfinite(depth)
+        if not todo.any():
+            break
+        pts = _ray_points(patches, ts, math.radians(angle))[todo]
+        free = (
+            nearest_distance(pts.reshape(-1, 2), hazards).reshape(pts.shape[:2]) >= need
+            if not hazards.is_empty
+            else np.ones(pts.shape[:2], bool)
+        )
+        first = np.argmax(free, axis=1)
+        found = free.any(axis=1)
+        idx = np.flatnonzero(todo)
+        depth[idx[found]] = ts[first[found]] * math.cos(math.radians(angle))
+    return depth
 
 
 def normal_depths(

@@ -68,9 +68,16 @@ def closed_line(points: FloatArray) -> shapely.LineString:
 
 
 def interpolate_closed(points: FloatArray, s: npt.ArrayLike) -> FloatArray:
-    """Positions at arc positions ``s`` (wrapped) along the closed loop ``points``."""
+    """Positions at arc positions ``s`` (wrapped) along the closed loop ``points``; a loop of no
+    length (a tour of one pose) is its first point at every position.
+
+    >>> interpolate_closed(np.array([[2.0, 3.0]]), [0.0, 1.5]).tolist()
+    [[2.0, 3.0], [2.0, 3.0]]
+    """
     cum = closed_arclength(points)
     total = cum[-1]
+    if not total > 0.0:
+        return np.repeat(np.asarray(points, float)[:1], np.size(s), axis=0)
     s_arr = np.mod(np.asarray(s, float), total)
     loop = np.vstack([points, points[:1]])
     idx = np.clip(np.searchsorted(cum, s_arr, side="right") - 1, 0, len(points) - 1)

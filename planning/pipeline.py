@@ -32,7 +32,15 @@ from planning.altitudes import (
 )
 from planning.boundary import building_at, roof_surfaces
 from planning.fmm import ClearanceGrid, make_grid
-from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tour_through, tours
+from planning.freespace import (
+    free_candidates,
+    free_space,
+    free_view_depths,
+    normal_depths,
+    shrunk_note,
+    tour_through,
+    tours,
+)
 from planning.geometry import FloatArray, closed_arclength, closed_line, interpolate_closed
 from planning.legs import FlownItem, Legs, access_route, leg_is_clear, order_and_legs
 from planning.obstacles import ObstacleMap, obstacle_map
@@ -57,6 +65,7 @@ GAP_DEPTH_QUANTILE = 0.1  # gap layers are spaced for the walls seen from this c
 GAP_VERTICAL_OVERLAP = 0.2  # gap layers: every row is still seen K times, so less layer overlap is needed
 CLIMB_STEPS = 4  # walls a terrain layer leaves short of K views get up to this many higher layers
 FOCUS_TOLERANCE_M = 0.3  # a climb layer's patches: those this close to the short ones of the layer below
+FOCUS_REACH_M = 6.0  # a climb layer's raster reaches this much farther than distance_m round its walls
 NEAR_WALL_FACTOR = 0.9  # patches short of K views this close (x d) to the path get extra gap layers  # waypoint + gimbal + capture: what one photo costs of the item limit
 
 
@@ -333,6 +342,12 @@ def _wall_mission(
     well as free space can, else tours through the layer's free space (``planning.freespace``)."""
     scene, layer, timer = ctx.scene, ctx.layer, ctx.timer
     plan = scene.plan
+    if ctx.focus is not None:  # a climb layer: a few walls, flown from free space only
+        patches = _layer_patches(ctx, loop, None, None)
+        if not len(patches):
+            return [], []
+        free = _free_plan(ctx, mid, loop, patches, [])
+        return (free[0], free[1]) if free is not None else ([], [])
     safe, notes = _safe_for_loop(scene, loop, ctx.omap, ctx.grid, ctx.walls)
     timer.lap("safe_path")
     patches = _layer_patches(ctx, loop, safe.points if safe is not None else None, near_only_m)
@@ -496,9 +511,9 @@ def access_over_roof(
     For entry points on ``path`` (nearest the take-off point first) the route's altitude is the
     lowest z >= the top of every building level and obstacle near the straight line
     + min_clearance_m + gps_error_m (rounded up to 0.1 m), not above the altitude limit; the
-    line must be clear of the obstacle map at that altitude, and the vertical columns at the
-    entry point and the take-off point clear of every solid of the site model over their height
-    ranges. Returns (route, arc position of the entry point, altitude) or None; None for a target
+    line must keep the GPS margin from the obstacle map at that altitude, and the vertical
+    columns at the entry point and the take-off point min clearance from every solid of the site
+    model over their height ranges. Returns (route, arc position of the entry point, altitude) or None; None for a target
     given only as a mesh (no levels whose tops the route could be proven over).
     """
     if not scene.levels:
@@ -506,13 +521,17 @@ def access_over_roof(
     plan = scene.plan
     dil = 2.0 * plan.gps_error_m
     need = max(plan.min_clearance_m + CLEARANCE_MARGIN_M, dil)
+    # the climb and descent columns keep min clearance: the entry point lies on a tour whose
+    # margin already shrank towards it where a gap needed (a tree beside the wall), and the
+    # column rises from there
+    column_need = plan.min_clearance_m + CLEARANCE_MARGIN_M
     vc = vertical_clearance_m(scene)
     total = float(closed_arclength(path)[-1])
     s = np.linspace(0.0, total, max(int(total), 8), endpoint=False)
     pts = interpolate_closed(path, s)
     dist = np.hypot(*(pts - takeoff).T)
     maps: dict[float, ObstacleMap] = {}
-    columns: dict[float, BaseGeometry] = {}
+    columns: dict[float, tuple[BaseGeometry, BaseGeometry]] = {}  # (take-off climb, entry descent)
     takeoff_ground = float(scene.site_model.ground_at(takeoff[None, :])[0])
     for k in np.argsort(dist, kind="stable")[:OVER_ROOF_CANDIDATES]:
         line = shapely.LineString([takeoff, pts[k]])
@@ -521,14 +540,18 @@ def access_over_roof(
             continue
         if z not in maps:
             maps[z] = obstacle_map(scene, z, vc)
-            columns[z] = shapely.union_all(
-                [column_hazards(scene, z, takeoff_ground), column_hazards(scene, z, altitude_m)]
-            )
+            columns[z] = (column_hazards(scene, z, takeoff_ground), column_hazards(scene, z, altitude_m))
         if not leg_is_clear(takeoff, pts[k], maps[z], plan.min_clearance_m, dil):
             continue
-        column = columns[z]
-        gaps = shapely.distance(shapely.points([pts[k], takeoff]), column)
-        if column.is_empty or float(np.min(gaps)) >= need:
+        # each column against its own hazards: the take-off climb starts on the take-off ground
+        # (rising terrain beside the entry point far uphill is no hazard of it), the descent at
+        # the entry point ends at the mission's altitude
+        climb, descent = columns[z]
+        gaps = [
+            shapely.distance(shapely.Point(takeoff), climb) if not climb.is_empty else math.inf,
+            shapely.distance(shapely.Point(pts[k]), descent) if not descent.is_empty else math.inf,
+        ]
+        if min(gaps) >= column_need:
             return np.vstack([takeoff, pts[k]]), float(s[k]), z
     return None
 
@@ -715,7 +738,11 @@ def _plan_layer(
     loops, loop_notes = offset_loops(walls, plan.distance_m)
     notes += [f"layer at {layer.altitude_m:.1f} m: {n}" for n in loop_notes]
     timer.lap("obstacle_map")
-    region = shapely.union_all([shapely.Polygon(lp.points) for lp in loops] + [shapely.Point(takeoff)])
+    region = (
+        shapely.union_all([shapely.Polygon(lp.points) for lp in loops] + [shapely.Point(takeoff)])
+        if focus is None
+        else shapely.union_all([focus.buffer(plan.distance_m + FOCUS_REACH_M), shapely.Point(takeoff)])
+    )
     grid = _lazy_grid(omap.hazards, region)
     out: list[tuple[MissionResult, WallPlan]] = []
     closest = math.inf  # closest approach of a path to its wall where some patch lacks views
@@ -743,11 +770,30 @@ def _plan_layer(
     return out, notes, closest
 
 
-def _short_points(got: list[tuple[MissionResult, WallPlan]], k: int) -> BaseGeometry | None:
-    """The centres of the patches that a layer's missions leave short of K views (None: none)."""
-    pts = [wp.patches.centres[wp.visibility.sum(axis=0) < k] for _, wp in got if len(wp.patches)]
-    pts = [p for p in pts if len(p)]
-    return shapely.MultiPoint(np.vstack(pts)) if pts else None
+def _short_patches(got: list[tuple[MissionResult, WallPlan]], k: int) -> Patches | None:
+    """The patches that a layer's missions leave short of K views (None: none)."""
+    parts = [wp.visibility.sum(axis=0) < k for _, wp in got]
+    sel = [(wp.patches, m) for (_, wp), m in zip(got, parts, strict=True) if len(wp.patches) and m.any()]
+    if not sel:
+        return None
+    return Patches(
+        np.vstack([p.centres[m] for p, m in sel]),
+        np.vstack([p.normals[m] for p, m in sel]),
+        np.concatenate([p.widths[m] for p, m in sel]),
+    )
+
+
+def _uphill(scene: Scene, layer: Layer, short: Patches | None) -> Patches | None:
+    """Of the patches a terrain layer leaves short, those with no camera position in front of them
+    at its altitude (the ground rises there): the others lack views for other reasons (a tree in
+    front, a narrow gap), which flying higher over rising ground does not mend."""
+    if short is None:
+        return None
+    hazards = obstacle_map(scene, layer.altitude_m, vertical_clearance_m(scene)).hazards
+    blocked = ~np.isfinite(free_view_depths(hazards, short, scene.plan.distance_m, scene.plan.min_clearance_m))
+    if not blocked.any():
+        return None
+    return Patches(short.centres[blocked], short.normals[blocked], short.widths[blocked])
 
 
 def _climb(
@@ -758,29 +804,47 @@ def _climb(
     takeoff: FloatArray,
 ) -> tuple[list[tuple[float, int, MissionResult, WallPlan]], list[str]]:
     """Higher layers for the walls a terrain layer leaves short (``planning.altitudes.climb_layer``):
-    each flies only those walls, half a frame step higher, until none is short or ``CLIMB_STEPS``."""
+    each flies only those walls, half a frame step higher, until none is short or ``CLIMB_STEPS``.
+    A step where no camera position in front of them keeps clearance is passed over unplanned; the
+    others aim the gimbal from where the first such positions stand."""
+    plan = scene.plan
     out: list[tuple[float, int, MissionResult, WallPlan]] = []
     notes: list[str] = []
-    short = _short_points(got, scene.plan.k)
+    short = _uphill(scene, layer, _short_patches(got, plan.k))
     for steps in range(1, CLIMB_STEPS + 1):
         if short is None:
             break
         high = climb_layer(scene, layer, steps)
         if high is None:
             break
-        found, layer_notes, _ = _plan_layer(scene, 0, high, takeoff, ground_window_m=window, focus=short)
+        hazards = obstacle_map(scene, high.altitude_m, vertical_clearance_m(scene)).hazards
+        depths = free_view_depths(hazards, short, plan.distance_m, plan.min_clearance_m)
+        if not np.isfinite(depths).any():
+            continue
+        high = climb_layer(scene, layer, steps, float(np.median(depths[np.isfinite(depths)])))
+        assert high is not None
+        focus = shapely.MultiPoint(short.centres)
+        found, layer_notes, _ = _plan_layer(scene, 0, high, takeoff, ground_window_m=window, focus=focus)
         out += [(high.altitude_m, i, res, wp) for i, (res, wp) in enumerate(found)]
         notes += layer_notes
-        n_short = len(shapely.get_parts(short))
-        left = _short_points(found, scene.plan.k) if found else short
-        n_left = 0 if left is None else len(shapely.get_parts(left))
+        left = _short_patches(found, plan.k) if found else short
+        n_left = 0 if left is None else len(left)
         notes.append(
-            f"terrain layer at {layer.altitude_m:.1f} m: {n_short} wall patch(es) on rising ground short of "
-            f"K views get a climb layer at {high.altitude_m:.1f} m looking down "
-            f"({high.gimbal_pitch_deg:.0f} deg, {len(found)} mission(s), {n_short - n_left} served)"
+            f"terrain layer at {layer.altitude_m:.1f} m: {len(short)} wall patch(es) short of K views, with no "
+            f"camera position in front of them at that height, get a climb layer at {high.altitude_m:.1f} m looking down "
+            f"({high.gimbal_pitch_deg:.0f} deg, {len(found)} mission(s), {len(short) - n_left} served)"
         )
         short = left
     return out, notes
+
+
+def _with_photos(
+    planned: list[tuple[float, int, MissionResult, WallPlan]],
+) -> tuple[list[tuple[float, int, MissionResult, WallPlan]], int]:
+    """The wall missions that take a photo, and how many did not: a layer whose walls no free
+    position sees (a climb step too low) plans a mission with nothing to fly for."""
+    kept = [t for t in planned if any(it.photo for it in t[2].items)]
+    return kept, len(planned) - len(kept)
 
 
 def _suffix(i: int) -> str:
@@ -857,6 +921,9 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
                 f"band {band[0]:.1f}-{band[1]:.1f} m: walls seen from {closest:.1f} m only (narrow gap) lack views; "
                 f"{added} extra gap mission(s) photograph the walls there"
             )
+    planned, empty = _with_photos(planned)
+    if empty:
+        notes.append(f"{empty} wall mission(s) that would take no photo left out (nothing there to see)")
     planned.sort(key=lambda t: (t[0], t[1]))
     levels = sorted({round(t[0], 3) for t in planned})
     multi = {lv: sum(1 for t in planned if round(t[0], 3) == lv) > 1 for lv in levels}

@@ -183,3 +183,12 @@ def test_courtyard_skipped_with_a_note_when_the_roof_is_above_the_limit() -> Non
 def _low_limit_courtyard() -> Scene:
     ring = box(0, 0, 50, 50).difference(box(10, 10, 40, 40))
     return make_scene([(ring, 0.0, 8.0)], name="courtyard", drone={"max_altitude_m": 10.0})
+
+
+def test_interpolate_closed_on_a_one_pose_tour_is_that_pose() -> None:
+    # a free-space tour may hold a single pose: its closed path has no length
+    from planning.geometry import interpolate_closed
+
+    out = interpolate_closed(np.array([[2.0, 3.0]]), np.linspace(0.0, 5.0, 4))
+    assert out.shape == (4, 2)
+    assert np.all(out == [2.0, 3.0])

@@ -195,6 +195,7 @@ def test_uphill_wall_on_a_steep_slope_is_photographed_from_above_its_rising_grou
     survey = plan_details(scene).survey
     for flight in split_survey(survey):
         assert check_flight(flight, survey).ok
+    assert all(m.photos for m in survey.missions), [m.id for m in survey.missions if not m.photos]
     ring = np.asarray(scene.levels[0].footprint.exterior.coords)
     north_y = float(ring[:, 1].max())
     top = scene.levels[0].height_m
