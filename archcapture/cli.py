@@ -3,7 +3,8 @@
 Each package contributes its own sub-commands through ``register(subparsers)`` in its ``cli``
 module, so this file only assembles them. ``sim`` runs the simulator as its own process
 (``python -m simulator``): no production code imports ``simulator``. ``plan`` also writes the
-3-D view: planning may not import the viewer, so the hook that joins them lives here.
+3-D view: planning may not import the viewer, so the hook that joins them lives here; and a site
+of many target buildings goes to ``district`` (on Ray), through a second hook, for the same reason.
 """
 
 from __future__ import annotations
@@ -56,6 +57,13 @@ def _write_view(planned: Any) -> None:
     write_planned_view(view, planned.out)
 
 
+def _plan_district(args: argparse.Namespace, geo: Any) -> int:
+    """``plan``'s hook for a site of many targets: the district planner (Ray), each survey with its 3-D view."""
+    from district.cli import run
+
+    return run(args, geo, _write_view)
+
+
 def _run_simulator(args: argparse.Namespace) -> int:
     """Hand over to ``python -m simulator`` with the remaining arguments."""
     command = [sys.executable, "-m", "simulator", *args.sim_args]
@@ -86,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     for module_name in COMMAND_MODULES:
         register: Callable[..., None] = importlib.import_module(module_name).register
         if module_name == "planning.cli":
-            register(subparsers, on_planned=_write_view)
+            register(subparsers, on_planned=_write_view, on_district=_plan_district)
         else:
             register(subparsers)
     _add_sim(subparsers)

@@ -63,12 +63,17 @@ __all__ = [
     "SiteFile",
     "SiteGeometry",
     "SitePart",
+    "TargetFilter",
+    "TileBuilding",
+    "TileGeometry",
+    "check_building_limits",
     "feature_heights",
     "format_validation_error",
     "load_geojson",
     "load_site",
     "read_site",
     "read_structured",
+    "read_tile",
 ]
 
 DEFAULT_LEVEL_HEIGHT_M = 3.0
@@ -171,6 +176,31 @@ class CameraSpec(_Strict):
         return Camera(name=self.name or self.preset or "custom", **fields)
 
 
+class TargetFilter(_Strict):
+    """Which buildings of a many-building file are targets: by property values, or inside a polygon.
+
+    ``property`` defaults to the building id property; a building is a target when any of its
+    features has one of the values ``in`` (compared as text), or when its footprint's centroid
+    lies inside ``polygon`` (a ring of ``[lon, lat]`` positions).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True)
+
+    property: str | None = None
+    in_: Annotated[list[str | int], Field(min_length=1)] | None = Field(default=None, alias="in")
+    polygon: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=4)] | None = (
+        None
+    )
+
+    @model_validator(mode="after")
+    def _one_filter(self) -> TargetFilter:
+        if (self.in_ is None) == (self.polygon is None):
+            raise ValueError("give exactly one of 'in' (a list of values) or 'polygon' (a [lon, lat] ring)")
+        if self.polygon is not None:
+            _check_ring(self.polygon, "polygon")
+        return self
+
+
 class SiteFile(_Strict):
     """The site file's fields (paths as written; resolve them with :meth:`path_of`)."""
 
@@ -191,7 +221,17 @@ class SiteFile(_Strict):
         default=None,
         description="DEM GeoTIFF of the ground (any CRS, in the file); heights in origin.alt's datum",
     )
-    takeoff: LatLon | None = Field(default=None, description="default: a safe point the planner picks")
+    takeoff: LatLon | None = Field(
+        default=None,
+        description="default: a safe point the planner picks; for a district, the depot the surveys start from",
+    )
+    building_id_property: str | None = Field(
+        default=None,
+        description="the feature property grouping a many-building file into buildings (default building_id)",
+    )
+    targets: TargetFilter | None = Field(
+        default=None, description="which buildings of a many-building file to survey (default: all)"
+    )
     level_height_m: float = Field(default=DEFAULT_LEVEL_HEIGHT_M, gt=0.5, le=20.0)
     camera: CameraSpec = Field(default_factory=lambda: CameraSpec(preset="dji-phantom-4-pro"))
     drone: DroneLimits = Field(default_factory=DroneLimits)
@@ -221,6 +261,8 @@ class SiteFile(_Strict):
     def _one_building(self) -> SiteFile:
         if (self.building is None) == (self.building_mesh is None):
             raise ValueError("give exactly one of building (GeoJSON) or building_mesh")
+        if self.building is None and (self.targets is not None or self.building_id_property is not None):
+            raise ValueError("targets and building_id_property need building (a GeoJSON of many buildings)")
         return self
 
     def path_of(self, relative: str) -> Path:
@@ -606,8 +648,17 @@ def _load_levels(site: SiteFile) -> tuple[str, list[tuple[shapely.Geometry, floa
         raise SiteError(
             "no features: the building needs at least one Polygon", source=source, field="features"
         )
+    return source, _feature_parts(site, features, range(len(features)), source)
+
+
+def _feature_parts(
+    site: SiteFile, features: list[Feature], indices: range | list[int], source: str
+) -> list[tuple[shapely.Geometry, float, float, str]]:
+    """The solids (lon/lat shape, min height, height, label) of the building made of ``features[indices]``."""
     parts = []
-    for index, feature in enumerate(features):
+    chosen = [features[i] for i in indices]
+    for index in indices:
+        feature = features[index]
         where = f"features[{index}]"
         shape = _polygons_lonlat(feature, source, where, "building")
         props = feature.properties or {}
@@ -617,7 +668,7 @@ def _load_levels(site: SiteFile) -> tuple[str, list[tuple[shapely.Geometry, floa
             continue
         low, high = feature_heights(props, source=source, where=where, level_height_m=site.level_height_m)
         parts.append((shape, low, high, _label(feature, index)))
-    return source, _drop_outlines(parts, features, source)
+    return _drop_outlines(parts, chosen, source)
 
 
 def _drop_outlines(
@@ -642,7 +693,7 @@ def _drop_outlines(
         if is_outline[index] and covered is not None and shape.difference(covered).area <= 0.05 * shape.area:
             continue
         if low < 0:  # an outline without height that no parts describe: the usual error
-            feature_heights(None, source=source, where=f"features[{index}]")
+            feature_heights(None, source=source, where=f"features[{label}]")  # label: its file index
         kept.append((shape, low, high, label))
     return kept
 
@@ -882,6 +933,11 @@ def _check_limits(site: SiteFile, building_top_m: float | None) -> None:
         )
 
 
+def check_building_limits(site: SiteFile, building_top_m: float) -> None:
+    """``SiteError`` naming the field when a building this tall cannot be surveyed under the site's limits."""
+    _check_limits(site, building_top_m)
+
+
 def read_site(site_path: str | Path) -> SiteGeometry:
     """Read and validate a site file and everything it references, in local metres about the origin.
 
@@ -958,4 +1014,174 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     _check_limits(site, top)
     return SiteGeometry(
         site, frame, tuple(levels), building_mesh, site_mesh, tuple(obstacles), takeoff_xy, tuple(notes), dem
+    )
+
+
+# ---------------------------------------------------------------- many buildings in one file (a district)
+
+DEFAULT_BUILDING_ID_PROPERTY = "building_id"
+
+
+@dataclass(frozen=True)
+class TileBuilding:
+    """One building of a many-building file: its id and its parts in the tile's local frame."""
+
+    id: str
+    parts: tuple[SitePart, ...]
+    feature_indices: tuple[int, ...]  # where its features are in the building file
+
+    @property
+    def footprint(self) -> shapely.Geometry:
+        """The union of its parts' footprints."""
+        return shapely.union_all([p.footprint for p in self.parts])
+
+
+@dataclass(frozen=True)
+class TileGeometry:
+    """A site whose building file holds many buildings, read once: every building, the targets, the rest.
+
+    Every building shares one local frame (the site's origin, else the centre of *all* buildings,
+    so that filtering the targets never moves it) and every non-target building is an obstacle of
+    the others. ``depot_xy`` is the site's ``takeoff``: where the district's surveys start from.
+    """
+
+    site: SiteFile
+    frame: LocalFrame
+    buildings: tuple[TileBuilding, ...]
+    target_ids: tuple[str, ...]
+    site_mesh: trimesh.Trimesh | None
+    obstacles: tuple[SitePart, ...]
+    depot_xy: tuple[float, float] | None
+    notes: tuple[str, ...] = ()
+    dem: DemGrid | None = None
+    building_source: str = ""
+
+    def building(self, building_id: str) -> TileBuilding:
+        """The building with this id (``SiteError`` naming the file when there is none)."""
+        for b in self.buildings:
+            if b.id == building_id:
+                return b
+        raise SiteError(
+            f"no building {building_id!r} in {self.building_source}", source=self.site.source_path, field="targets"
+        )
+
+
+def _building_ids(site: SiteFile, features: list[Feature], source: str) -> list[str] | None:
+    """Each feature's building id, or None for a file that is one building (no feature has the property)."""
+    prop = site.building_id_property or DEFAULT_BUILDING_ID_PROPERTY
+    values = [(f.properties or {}).get(prop) for f in features]
+    if all(v is None for v in values):
+        if site.building_id_property is not None:
+            raise SiteError(
+                f"no feature of {source} has the property {prop!r}",
+                source=site.source_path,
+                field="building_id_property",
+            )
+        if site.targets is not None:
+            raise SiteError(
+                f"targets need buildings told apart: no feature of {source} has {prop!r} "
+                "(set building_id_property)",
+                source=site.source_path,
+                field="targets",
+            )
+        return None
+    missing = next(i for i, v in enumerate([*values, None]) if v is None or isinstance(v, dict | list))
+    if missing < len(values):
+        raise SiteError(
+            f"missing or not a plain value (the building id, which other features have): {values[missing]!r}",
+            source=source,
+            field=f"features[{missing}].properties.{prop}",
+        )
+    return [str(v) for v in values]
+
+
+def _select_targets(
+    site: SiteFile, features: list[Feature], ids: list[str], groups: dict[str, list[int]], source: str
+) -> tuple[str, ...]:
+    """The ids of the buildings ``site.targets`` selects (all buildings when it is not given)."""
+    targets = site.targets
+    if targets is None:
+        return tuple(groups)
+    if targets.polygon is not None:
+        area = shapely.Polygon(targets.polygon)
+        if not area.is_valid:
+            raise SiteError(
+                f"polygon is not simple: {shapely.is_valid_reason(area)}",
+                source=site.source_path,
+                field="targets.polygon",
+            )
+        chosen = []
+        for building_id, indices in groups.items():
+            shape = shapely.union_all([_polygons_lonlat(features[i], source, f"features[{i}]", "building")
+                                       for i in indices])
+            if area.contains(shape.centroid):
+                chosen.append(building_id)
+        if not chosen:
+            raise SiteError(
+                f"selects no building of {source} (no footprint centre lies inside it)",
+                source=site.source_path,
+                field="targets.polygon",
+            )
+        return tuple(chosen)
+    assert targets.in_ is not None
+    prop = targets.property or site.building_id_property or DEFAULT_BUILDING_ID_PROPERTY
+    wanted = [str(v) for v in targets.in_]
+    value_of = [None if (f.properties or {}).get(prop) is None else str((f.properties or {})[prop]) for f in features]
+    if all(v is None for v in value_of):
+        raise SiteError(
+            f"no feature of {source} has the property {prop!r}", source=site.source_path, field="targets.property"
+        )
+    for k, value in enumerate(wanted):
+        if value not in value_of:
+            raise SiteError(
+                f"{value!r} matches no building of {source} (by {prop!r})",
+                source=site.source_path,
+                field=f"targets.in[{k}]",
+            )
+    chosen_set = {ids[i] for i, v in enumerate(value_of) if v in wanted}
+    return tuple(b for b in groups if b in chosen_set)
+
+
+def read_tile(site_path: str | Path) -> TileGeometry | None:
+    """Read a site whose building file holds many buildings (a district); None for a one-building site.
+
+    A building file is many buildings when its features carry ``building_id_property`` (default
+    ``building_id``): features with the same value are one building's parts. Raises ``SiteError``
+    (one line naming the file and field) for a property no feature has, a feature without an id,
+    a ``targets`` value matching nothing or a polygon selecting nothing, and everything
+    ``read_site`` refuses.
+    """
+    site = load_site(site_path)
+    if site.building is None:
+        return None
+    source, features = _features(site, site.building, "building")
+    ids = _building_ids(site, features, source)
+    if ids is None:
+        return None
+    groups: dict[str, list[int]] = {}
+    for index, building_id in enumerate(ids):
+        groups.setdefault(building_id, []).append(index)
+    target_ids = _select_targets(site, features, ids, groups, source)
+    lonlat = {b: _feature_parts(site, features, indices, source) for b, indices in groups.items()}
+    frame, notes = _origin(site, shapely.union_all([s for parts in lonlat.values() for s, *_ in parts]), None)
+    buildings = []
+    for building_id, parts in lonlat.items():
+        local = []
+        for index, (shape, low, high, label) in zip(groups[building_id], parts, strict=False):
+            part = _to_local(shape, frame)
+            if part.area < MIN_AREA_M2:
+                raise SiteError(
+                    f"polygon has no area ({part.area:.3g} m2)", source=source, field=f"features[{index}].geometry"
+                )
+            local.append(SitePart(part, low, high, label))
+        buildings.append(TileBuilding(building_id, tuple(local), tuple(groups[building_id])))
+    site_mesh = None
+    if site.mesh is not None:
+        site_mesh = _to_local_mesh(site, _read_mesh(site, site.mesh, "mesh"), frame, "mesh")
+    obstacles = _load_obstacles(site, frame)
+    dem = _read_dem(site, frame) if site.dem is not None else None
+    depot = None if site.takeoff is None else _local_point(site, site.takeoff, frame, "takeoff")
+    _check_limits(site, None)
+    return TileGeometry(
+        site, frame, tuple(buildings), target_ids, site_mesh, tuple(obstacles), depot, tuple(notes), dem, source
     )

@@ -24,10 +24,11 @@ from missions.model import PlanSettings, Survey
 from planning.solvers import SOLVERS
 
 if TYPE_CHECKING:
+    from missions.site import TileGeometry
     from planning.evaluate import Evaluation
     from planning.scene import Scene
 
-__all__ = ["REPORT_MODES", "Planned", "Progress", "register", "run_plan"]
+__all__ = ["REPORT_MODES", "PlanOutcome", "Planned", "Progress", "plan_scene", "plan_settings", "register", "run_plan"]
 
 REPORT_MODES = ("full", "fast", "none")  # full: pictures + 3-D check + baseline; fast: the check only
 
@@ -71,7 +72,8 @@ class Progress:
             self._bar.close()
 
 
-def _settings(base: PlanSettings, args: argparse.Namespace) -> PlanSettings:
+def plan_settings(base: PlanSettings, args: argparse.Namespace) -> PlanSettings:
+    """The site's plan settings with the command line's overrides (``--solver``, ``--k``, ...)."""
     updates = {
         "solver": args.solver,
         "k": args.k,
@@ -88,32 +90,52 @@ def _settings(base: PlanSettings, args: argparse.Namespace) -> PlanSettings:
         raise InputError(err["msg"], source="command line", field=f"--{field.replace('_', '-')}") from exc
 
 
-def run_plan(args: argparse.Namespace, on_planned: Callable[[Planned], None] | None = None) -> int:
-    """Load the site, plan, write every output; print where they went."""
-    import dataclasses
+@dataclass(frozen=True)
+class PlanOutcome:
+    """What ``plan_scene`` wrote: the survey, how many flights, the report (if any), the wall check."""
 
+    survey: Survey
+    flights: int
+    report: Path | None
+    check: Evaluation | None
+    flight_time_s: float = 0.0  # the flights' estimated times, summed
+
+
+def plan_scene(
+    scene: Scene,
+    out: Path,
+    *,
+    report_mode: str = "full",
+    evaluate: bool = True,
+    progress: Progress | None = None,
+    on_planned: Callable[[Planned], None] | None = None,
+    t0: float | None = None,
+) -> PlanOutcome:
+    """Plan ``scene`` and write every output into ``out``: what ``archcapture plan`` does after reading.
+
+    The district planner calls this for each building, so a building planned in a district and
+    the same building planned alone run the same code.
+    """
     from missions.export.outputs import write_outputs
     from planning.pipeline import plan_details
-    from planning.scene import load_scene
 
-    report_mode = "none" if args.no_report else args.report
-    terminal = sys.stderr.isatty()
-    progress = Progress(enabled=not args.no_progress, terminal=terminal)
-    t0 = time.perf_counter()
-    scene = load_scene(args.site)
-    scene = dataclasses.replace(scene, plan=_settings(scene.plan, args))
-    details = plan_details(scene, progress=progress.enabled and terminal)
+    progress = progress if progress is not None else Progress(enabled=False, terminal=False)
+    t0 = time.perf_counter() if t0 is None else t0
+    details = plan_details(scene, progress=progress.enabled and progress.terminal)
     survey = details.survey
     progress.done("planning", time.perf_counter() - t0, f"{len(survey.missions)} missions")
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    flights = "?"
+    flights = 0
+    flight_time_s = 0.0
+    checks: list[Evaluation | None] = [None]
 
     def outputs(check: Evaluation | None, roof: Evaluation | None = None) -> None:
-        nonlocal flights
+        nonlocal flights, flight_time_s
         t = time.perf_counter()
         files = write_outputs(survey, out)  # refuses (nothing written) unless every flight is safe
-        flights = str(len(files.flights))
+        flights = len(files.flights)
+        flight_time_s = sum(f.estimated_time_s for f in files.flights)
+        checks[0] = check
         progress.done("survey and flight plans", time.perf_counter() - t, f"{flights} flights")
         if on_planned is not None:
             t = time.perf_counter()
@@ -131,16 +153,71 @@ def run_plan(args: argparse.Namespace, on_planned: Callable[[Planned], None] | N
             scene,
             out,
             details,
-            evaluate=not args.no_evaluate,
+            evaluate=evaluate,
             baseline=report_mode == "full",
             pictures=report_mode == "full",
             meanwhile=outputs,
             on_stage=lambda stage, seconds: progress.done(stage, seconds),
             on_picture=progress.pictures,
         )
-    photos = len(survey.photo_ids)
-    where = f" (report: {report})" if report is not None else ""
-    print(f"planned {len(survey.missions)} missions, {photos} photos, {flights} flights -> {out}{where}")
+    return PlanOutcome(survey, flights, report, checks[0], flight_time_s)
+
+
+def run_plan(
+    args: argparse.Namespace,
+    on_planned: Callable[[Planned], None] | None = None,
+    on_district: Callable[[argparse.Namespace, TileGeometry], int] | None = None,
+) -> int:
+    """Load the site, plan, write every output; print where they went.
+
+    A site of many buildings (``building_id``) with more than one target is a district: it is
+    handed to ``on_district`` (the ``archcapture`` CLI runs ``district`` there, on Ray; planning
+    does not import it). One target, or ``--target ID``, is planned here like any site.
+    """
+    import dataclasses
+
+    from missions.site import read_tile
+    from planning.scene import load_scene
+
+    report_mode = "none" if args.no_report else args.report
+    terminal = sys.stderr.isatty()
+    progress = Progress(enabled=not args.no_progress, terminal=terminal)
+    t0 = time.perf_counter()
+    tile = read_tile(args.site)
+    target = getattr(args, "target", None)
+    if tile is None:
+        if target is not None:
+            raise InputError(
+                f"{args.site} is one building (no feature has a building id): drop --target", field="--target"
+            )
+        scene = load_scene(args.site)
+    elif target is None and len(tile.target_ids) > 1:
+        if on_district is None:
+            raise InputError(f"{args.site} selects {len(tile.target_ids)} buildings: a district needs the "
+                             "archcapture command", field="targets")
+        return on_district(args, tile)
+    else:
+        from planning.tile import build_tile, tile_scene
+
+        building_id = target if target is not None else tile.target_ids[0]
+        tile.building(building_id)  # a SiteError naming the file when there is no such building
+        scene = tile_scene(build_tile(tile), building_id)
+    scene = dataclasses.replace(scene, plan=plan_settings(scene.plan, args))
+    out = Path(args.out)
+    done = plan_scene(
+        scene,
+        out,
+        report_mode=report_mode,
+        evaluate=not args.no_evaluate,
+        progress=progress,
+        on_planned=on_planned,
+        t0=t0,
+    )
+    photos = len(done.survey.photo_ids)
+    where = f" (report: {done.report})" if done.report is not None else ""
+    print(
+        f"planned {len(done.survey.missions)} missions, {photos} photos, {done.flights} flights -> {out}{where}"
+    )
     return 0
 
 
@@ -148,8 +225,10 @@ def register(
     subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
     *,
     on_planned: Callable[[Planned], None] | None = None,
+    on_district: Callable[[argparse.Namespace, TileGeometry], int] | None = None,
 ) -> None:
-    """Add ``plan``; ``on_planned`` runs after the survey is written (the 3-D view)."""
+    """Add ``plan``; ``on_planned`` runs after the survey is written (the 3-D view), ``on_district``
+    plans a site of many target buildings (the district planner, on Ray)."""
     parser = subparsers.add_parser(
         "plan",
         help="plan a survey of a site: safe paths, camera poses, flight plans and a report",
@@ -178,8 +257,25 @@ def register(
         "only, no pictures; none: no report",
     )
     parser.add_argument("--no-report", action="store_true", help="the same as --report none")
+    district = parser.add_argument_group(
+        "district", "a site of many buildings (features grouped by building_id): each target its own survey"
+    )
+    district.add_argument("--target", help="plan only this building of a many-building site, into OUT itself")
+    district.add_argument(
+        "--ray-address",
+        help="Ray cluster to plan on (e.g. ray://host:10001; default RAY_ADDRESS, else a local Ray)",
+    )
+    district.add_argument(
+        "--serial", action="store_true", help="plan the buildings one after another in this process (no Ray)"
+    )
+    district.add_argument(
+        "--in-flight", type=int, help="most building tasks running or queued at once (default 2 x the CPUs)"
+    )
+    district.add_argument(
+        "--no-resume", action="store_true", help="re-plan every building (default: skip those already done)"
+    )
 
     def run(args: argparse.Namespace) -> int:
-        return run_plan(args, on_planned)
+        return run_plan(args, on_planned, on_district)
 
     parser.set_defaults(func=run)

@@ -16,9 +16,10 @@ import numpy as np
 import shapely
 import trimesh
 
+from missions.errors import SiteError
 from missions.geodesy import LocalFrame
 from missions.model import Camera, DroneLimits, PlanSettings
-from missions.site import SiteGeometry, SitePart, read_site
+from missions.site import SiteGeometry, SitePart, read_site, read_tile
 from planning.sitemodel import SiteModel, build_site_model
 
 __all__ = ["Level", "Obstacle", "Scene", "load_scene"]
@@ -105,7 +106,23 @@ def load_scene(site_path: str | Path) -> Scene:
     and turns the declared parts into the planner's types, their heights made local z above
     the ground they stand on (the building on its lowest ground, an obstacle on its highest).
     Raises ``SiteError`` (one line: file, field, what is wrong) for any malformed input.
+
+    A site of many buildings (``missions.site.read_tile``) whose ``targets`` select one building
+    is that building's scene cut from the tile's one site model (``planning.tile``); selecting
+    more is a district, refused here (``archcapture plan`` plans it).
     """
+    tile = read_tile(site_path)
+    if tile is not None:
+        from planning.tile import build_tile, tile_scene  # planning.tile imports this module
+
+        if len(tile.target_ids) != 1:
+            raise SiteError(
+                f"selects {len(tile.target_ids)} buildings: plan them as a district (archcapture plan) "
+                "or select one",
+                source=tile.site.source_path,
+                field="targets",
+            )
+        return tile_scene(build_tile(tile), tile.target_ids[0])
     geo = read_site(site_path)
     site = geo.site
     model = build_site_model(

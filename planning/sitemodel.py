@@ -52,6 +52,8 @@ __all__ = [
     "SiteModel",
     "Solid",
     "build_site_model",
+    "prism",
+    "ring_ground",
     "smear_m",
 ]
 
@@ -486,3 +488,9 @@ def _terrain(
         f"ground from the mesh's lowest surface (target filled from round it, {DTM_WINDOW_M:.0f} m opening)"
     )
     return Raster(grid.x0, grid.y0, grid.res, _ground_from_surface(cols.lowest, hidden))
+
+
+# Public names for ``planning.tile``, which stands a tile's buildings on its one model the way
+# ``build_site_model`` stands a single site's parts (same rule, not a copy of it).
+prism = _prism
+ring_ground = _ring_ground
