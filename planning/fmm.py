@@ -73,19 +73,32 @@ class ClearanceGrid:
 
 
 def nearest_distance(points: FloatArray, geom: BaseGeometry) -> FloatArray:
-    """Exact distances from points (N, 2) to ``geom``, through an STR-tree of its parts.
+    """Exact distances from points (N, 2) to ``geom``, through an STR-tree of its outline's segments.
 
     A site model's hazards are many parts with long staircase outlines; asking the whole
-    geometry for every point's distance costs points x vertices, the tree only the near parts.
+    geometry for every point's distance costs points x vertices, a tree of the parts still
+    costs each near part's every vertex. A point's distance to a polygon is 0 inside it and
+    else its distance to the nearest segment of its rings (GEOS computes it so too, segment by
+    segment: the values are the same to the bit), so the tree holds single segments: 1.4 x
+    faster on a district's crowded neighbourhoods (``benchmarks/bench_district.py``).
     """
     parts = shapely.get_parts(geom)
     if len(parts) == 0:
         return np.full(len(points), np.inf)
-    tree = shapely.STRtree(parts)
+    polygonal = shapely.get_type_id(parts) == 3
+    lines = np.concatenate([shapely.get_rings(parts[polygonal]), parts[~polygonal]])
+    coords, owner = shapely.get_coordinates(lines, return_index=True)
+    same = owner[1:] == owner[:-1]
+    pieces = shapely.linestrings(np.stack([coords[:-1][same], coords[1:][same]], axis=1))
+    points_only = parts[shapely.get_num_coordinates(parts) == 1]  # a Point part has no segment
+    tree = shapely.STRtree(np.concatenate([pieces, points_only]))
     pts = shapely.points(points)
     (idx_pt, _), dist = tree.query_nearest(pts, return_distance=True, all_matches=False)
     out = np.full(len(points), np.inf)
     out[idx_pt] = dist
+    if polygonal.any():  # inside (or on) a part: 0, as GEOS says
+        inside, _ = shapely.STRtree(parts[polygonal]).query(pts, predicate="intersects")
+        out[inside] = 0.0
     return out
 
 
