@@ -89,7 +89,10 @@ def write_tower_site(folder: Path) -> Path:
 
 
 # The sites timed: the example site files, then the tower written to a temporary folder.
-EXAMPLE_SITES = sorted((ROOT / "examples" / "sites").glob("*/site.yaml"))
+# (the district tile of many buildings has its own benchmark, bench_district.py)
+EXAMPLE_SITES = sorted(
+    p for p in (ROOT / "examples" / "sites").glob("*/site.yaml") if p.parent.name != "helsinki-district"
+)
 TOWER = "tower-12"
 
 

@@ -156,6 +156,7 @@ def run_district(
             "input_key": keys[result.building_id],
             "resumed": False,
             "dir": building_dir(result.building_id),
+            "finished_s": round(time.perf_counter() - t0, 2),  # since the run started: the growth timeline
         }
         if on_result is not None:
             on_result(run, result.building_id)

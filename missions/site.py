@@ -188,9 +188,9 @@ class TargetFilter(_Strict):
 
     property: str | None = None
     in_: Annotated[list[str | int], Field(min_length=1)] | None = Field(default=None, alias="in")
-    polygon: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=4)] | None = (
-        None
-    )
+    polygon: (
+        Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=4)] | None
+    ) = None
 
     @model_validator(mode="after")
     def _one_filter(self) -> TargetFilter:
@@ -1062,7 +1062,9 @@ class TileGeometry:
             if b.id == building_id:
                 return b
         raise SiteError(
-            f"no building {building_id!r} in {self.building_source}", source=self.site.source_path, field="targets"
+            f"no building {building_id!r} in {self.building_source}",
+            source=self.site.source_path,
+            field="targets",
         )
 
 
@@ -1112,8 +1114,9 @@ def _select_targets(
             )
         chosen = []
         for building_id, indices in groups.items():
-            shape = shapely.union_all([_polygons_lonlat(features[i], source, f"features[{i}]", "building")
-                                       for i in indices])
+            shape = shapely.union_all(
+                [_polygons_lonlat(features[i], source, f"features[{i}]", "building") for i in indices]
+            )
             if area.contains(shape.centroid):
                 chosen.append(building_id)
         if not chosen:
@@ -1126,10 +1129,14 @@ def _select_targets(
     assert targets.in_ is not None
     prop = targets.property or site.building_id_property or DEFAULT_BUILDING_ID_PROPERTY
     wanted = [str(v) for v in targets.in_]
-    value_of = [None if (f.properties or {}).get(prop) is None else str((f.properties or {})[prop]) for f in features]
+    value_of = [
+        None if (f.properties or {}).get(prop) is None else str((f.properties or {})[prop]) for f in features
+    ]
     if all(v is None for v in value_of):
         raise SiteError(
-            f"no feature of {source} has the property {prop!r}", source=site.source_path, field="targets.property"
+            f"no feature of {source} has the property {prop!r}",
+            source=site.source_path,
+            field="targets.property",
         )
     for k, value in enumerate(wanted):
         if value not in value_of:
@@ -1171,7 +1178,9 @@ def read_tile(site_path: str | Path) -> TileGeometry | None:
             part = _to_local(shape, frame)
             if part.area < MIN_AREA_M2:
                 raise SiteError(
-                    f"polygon has no area ({part.area:.3g} m2)", source=source, field=f"features[{index}].geometry"
+                    f"polygon has no area ({part.area:.3g} m2)",
+                    source=source,
+                    field=f"features[{index}].geometry",
                 )
             local.append(SitePart(part, low, high, label))
         buildings.append(TileBuilding(building_id, tuple(local), tuple(groups[building_id])))
@@ -1183,5 +1192,14 @@ def read_tile(site_path: str | Path) -> TileGeometry | None:
     depot = None if site.takeoff is None else _local_point(site, site.takeoff, frame, "takeoff")
     _check_limits(site, None)
     return TileGeometry(
-        site, frame, tuple(buildings), target_ids, site_mesh, tuple(obstacles), depot, tuple(notes), dem, source
+        site,
+        frame,
+        tuple(buildings),
+        target_ids,
+        site_mesh,
+        tuple(obstacles),
+        depot,
+        tuple(notes),
+        dem,
+        source,
     )

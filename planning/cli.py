@@ -28,7 +28,16 @@ if TYPE_CHECKING:
     from planning.evaluate import Evaluation
     from planning.scene import Scene
 
-__all__ = ["REPORT_MODES", "PlanOutcome", "Planned", "Progress", "plan_scene", "plan_settings", "register", "run_plan"]
+__all__ = [
+    "REPORT_MODES",
+    "PlanOutcome",
+    "Planned",
+    "Progress",
+    "plan_scene",
+    "plan_settings",
+    "register",
+    "run_plan",
+]
 
 REPORT_MODES = ("full", "fast", "none")  # full: pictures + 3-D check + baseline; fast: the check only
 
@@ -193,8 +202,11 @@ def run_plan(
         scene = load_scene(args.site)
     elif target is None and len(tile.target_ids) > 1:
         if on_district is None:
-            raise InputError(f"{args.site} selects {len(tile.target_ids)} buildings: a district needs the "
-                             "archcapture command", field="targets")
+            raise InputError(
+                f"{args.site} selects {len(tile.target_ids)} buildings: a district needs the "
+                "archcapture command",
+                field="targets",
+            )
         return on_district(args, tile)
     else:
         from planning.tile import build_tile, tile_scene

@@ -22,7 +22,8 @@ from planning import plan_details, plan_survey
 from planning.evaluate import baseline_photos, evaluate_photos, evaluate_survey
 
 ROOT = Path(__file__).resolve().parents[2]
-SITES = sorted((ROOT / "examples" / "sites").glob("*/site.yaml"))
+# one building per site; the district tile (many buildings) has its own tests in tests/district
+SITES = sorted(p for p in (ROOT / "examples" / "sites").glob("*/site.yaml") if p.parent.name != "helsinki-district")
 
 
 def test_public_names() -> None:
