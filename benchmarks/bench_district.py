@@ -1,4 +1,4 @@
-"""District benchmark: the ``helsinki-district`` tile planned serially and on a local Ray, 50 / 100 / 200 buildings.
+"""District benchmark: the ``helsinki-district`` tile planned serially and on a local Ray, by size.
 
 Run: ``.venv/bin/python benchmarks/bench_district.py [--sizes 50,100,200] [--serial-sizes 200]
 [--report none]``. Each run is the real command in a fresh process (``archcapture plan SITE -o OUT
@@ -57,11 +57,12 @@ def site_for(targets: list[str], folder: Path) -> Path:
 def _tree(pid: int) -> list[int]:
     """``pid`` and every descendant (Ray's GCS, raylet and workers are the driver's descendants)."""
     children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
+    for proc in Path("/proc").iterdir():
+        entry = proc.name
         if not entry.isdigit():
             continue
         try:
-            with open(f"/proc/{entry}/stat", encoding="utf-8") as f:
+            with (proc / "stat").open(encoding="utf-8") as f:
                 ppid = int(f.read().rsplit(")", 1)[1].split()[1])
         except (OSError, ValueError, IndexError):
             continue
@@ -76,9 +77,9 @@ def _tree(pid: int) -> list[int]:
 
 def _rss_mb(pid: int) -> tuple[float, str]:
     try:
-        with open(f"/proc/{pid}/status", encoding="utf-8") as f:
+        with Path(f"/proc/{pid}/status").open(encoding="utf-8") as f:
             fields = dict(line.split(":", 1) for line in f if ":" in line)
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
+        with Path(f"/proc/{pid}/cmdline").open("rb") as f:
             cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
         return float(fields.get("VmRSS", "0 kB").split()[0]) / 1024.0, cmd
     except OSError:
@@ -169,12 +170,14 @@ def main() -> None:
             print(json.dumps(row), flush=True)
     print()
     print(
-        "| buildings | engine | wall s | buildings/min | plan s/building | failed | driver MB | worker MB | tree MB |"
+        "| buildings | engine | wall s | buildings/min | plan s/building | failed "
+        "| driver MB | worker MB | tree MB |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['n']} | {r['engine']} | {r['wall_s']} | {r['buildings_per_min']} | {r['plan_s_per_building']} | "
+            f"| {r['n']} | {r['engine']} | {r['wall_s']} | {r['buildings_per_min']} | "
+            f"{r['plan_s_per_building']} | "
             f"{r['failed']} | {r['rss_driver_mb']} | {r['rss_worker_max_mb']} | {r['rss_tree_peak_mb']} |"
         )
     for n in serial_sizes:
@@ -182,7 +185,8 @@ def main() -> None:
         ray = next((r for r in rows if r["n"] == n and "ray" in str(r["engine"])), None)
         if serial and ray:
             print(
-                f"speed-up at {n} buildings: {float(serial['wall_s']) / float(ray['wall_s']):.2f}x (serial / Ray)"
+                f"speed-up at {n} buildings: "
+                f"{float(serial['wall_s']) / float(ray['wall_s']):.2f}x (serial / Ray)"
             )
     for r in rows:
         print(f"{r['engine']}, {r['n']} buildings: the 50th / 100th / 200th done after {r['finished_at']} s")

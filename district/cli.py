@@ -21,6 +21,7 @@ from planning.cli import Planned, plan_settings
 __all__ = ["KILL_ENV", "run"]
 
 KILL_ENV = "ARCHCAPTURE_DISTRICT_KILL"  # fault injection: comma-separated building ids whose worker dies
+JSON_EVERY_S = 2.0  # the running district.json is rewritten at most this often (and at the end)
 
 
 def run(
@@ -56,16 +57,22 @@ def run(
     total = len(geo.target_ids)
     show = not args.no_progress
 
+    last_write = [0.0]
+
     def on_result(run: object, building_id: str) -> None:
         from district.runner import DistrictRun
 
         assert isinstance(run, DistrictRun)
-        write_district_json(run, tile)
+        if time.perf_counter() - last_write[0] >= JSON_EVERY_S or len(run.records) == total:
+            # every few seconds, not per result: rewriting N records N times is O(N^2) at 10 000
+            write_district_json(run, tile, final=False)
+            last_write[0] = time.perf_counter()
         if show:
             r = run.records[building_id]
             what = f"{r['photos']} photos, {r['flights']} flights" if r["status"] == "planned" else r["error"]
             print(
-                f"district: {len(run.records)}/{total} {building_id} {r['status']} ({r['plan_s']:.1f} s): {what}",
+                f"district: {len(run.records)}/{total} {building_id} {r['status']} "
+                f"({r['plan_s']:.1f} s): {what}",
                 file=sys.stderr if sys.stderr.isatty() else sys.stdout,
                 flush=True,
             )
@@ -85,7 +92,8 @@ def run(
     )
     if failed:
         raise PlanningError(
-            f"{len(failed)} of {total} buildings failed ({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}); "
+            f"{len(failed)} of {total} buildings failed "
+            f"({', '.join(failed[:5])}{', ...' if len(failed) > 5 else ''}); "
             f"see {out / 'district.md'}; run the same command again to plan only those"
         )
     return 0

@@ -171,7 +171,7 @@ def run_district(
 
 
 def _serial(tile: Tile, todo: list[str], order: WorkOrder) -> Iterator[BuildingResult]:
-    """One building after another in this process (fault injection does not apply: it would kill the driver)."""
+    """One building after another in this process (no fault injection: it would kill the driver)."""
     quiet = WorkOrder(order.plan, order.report_mode, order.evaluate, order.on_planned)
     for building_id in todo:
         yield plan_building(tile, building_id, quiet)

@@ -9,10 +9,11 @@ take-off points (``WORKDAY_H``, ``SWAP_MIN``, ``TRANSIT_KM_H``: assumptions, nam
 from __future__ import annotations
 
 import json
-import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from district.runner import DISTRICT_JSON, DistrictRun, write_json_atomic
 from planning.tile import Tile
@@ -43,22 +44,32 @@ def nearest_neighbour_order(
     >>> nearest_neighbour_order({}, (0.0, 0.0))
     ([], 0.0)
     """
-    left = dict(points)
-    here, order, length = depot, [], 0.0
-    while left:
-        nearest = min(left, key=lambda b: (math.dist(here, left[b]), b))
-        length += math.dist(here, left[nearest])
-        here = left.pop(nearest)
-        order.append(nearest)
-    return order, length + (math.dist(here, depot) if order else 0.0)
+    ids = sorted(points)  # ties go to the smaller id
+    xy = np.array([points[b] for b in ids], float).reshape(-1, 2)
+    left = np.ones(len(ids), bool)
+    here, order, length = np.asarray(depot, float), [], 0.0
+    for _ in range(len(ids)):  # O(N) numpy per step: 10 000 surveys in about a second
+        dist = np.where(left, np.hypot(*(xy - here).T), np.inf)
+        k = int(np.argmin(dist))
+        length += float(dist[k])
+        here, left[k] = xy[k], False
+        order.append(ids[k])
+    return order, length + (float(np.hypot(*(here - np.asarray(depot, float)))) if order else 0.0)
 
 
-def totals(run: DistrictRun, depot: tuple[float, float]) -> tuple[dict[str, Any], list[str]]:
-    """The district's totals and the survey order."""
+def totals(
+    run: DistrictRun, depot: tuple[float, float], *, order: bool = True
+) -> tuple[dict[str, Any], list[str]]:
+    """The district's totals and the survey order (``order=False``: neither order nor transit, which cost
+    O(N^2): the running ``district.json`` leaves them to the final one)."""
     records = run.records
     planned = {b: r for b, r in records.items() if r["status"] == "planned"}
-    order, transit_m = nearest_neighbour_order(
-        {b: tuple(r["takeoff_xy"]) for b, r in planned.items() if r.get("takeoff_xy")}, depot
+    sequence, transit_m = (
+        nearest_neighbour_order(
+            {b: tuple(r["takeoff_xy"]) for b, r in planned.items() if r.get("takeoff_xy")}, depot
+        )
+        if order
+        else ([], 0.0)
     )
     flights = sum(r["flights"] for r in planned.values())
     flight_h = sum(r["flight_time_s"] for r in planned.values()) / 3600.0
@@ -81,13 +92,16 @@ def totals(run: DistrictRun, depot: tuple[float, float]) -> tuple[dict[str, Any]
         "wall_s": round(run.wall_s, 1),
         "engine": run.engine,
         "cpus": run.cpus,
-    }, order
+    }, sequence
 
 
-def write_district_json(run: DistrictRun, tile: Tile) -> Path:
-    """``OUT/district.json``: every building's record, the totals and the order (rewritten as results come)."""
+def write_district_json(run: DistrictRun, tile: Tile, *, final: bool = True) -> Path:
+    """``OUT/district.json``: every building's record, the totals and (``final``) the order.
+
+    While the run goes on it is rewritten every few seconds without the order (see ``totals``).
+    """
     depot = tile.geo.depot_xy or (0.0, 0.0)
-    summary, order = totals(run, depot)
+    summary, order = totals(run, depot, order=final)
     records = {b: run.records[b] for b in tile.geo.target_ids if b in run.records}
     path = run.out / DISTRICT_JSON
     write_json_atomic(
@@ -105,12 +119,13 @@ def write_district_json(run: DistrictRun, tile: Tile) -> Path:
 
 
 def write_summary(run: DistrictRun, tile: Tile) -> list[Path]:
-    """Every summary file: ``district.json``, ``district.md``, ``district.geojson``, ``district.kml``, ``district.png``."""
+    """Every summary file: ``district.json``, ``.md``, ``.geojson``, ``.kml`` and ``.png``."""
     paths = [write_district_json(run, tile)]
+    summary, order = totals(run, tile.geo.depot_xy or (0.0, 0.0))
     paths.append(_write_geojson(run, tile))
     paths.append(_write_kml(run, tile))
-    paths.append(_write_picture(run, tile))
-    paths.append(_write_markdown(run, tile))
+    paths.append(_write_picture(run, tile, order))
+    paths.append(_write_markdown(run, tile, summary, order))
     return paths
 
 
@@ -165,8 +180,8 @@ def _write_kml(run: DistrictRun, tile: Tile) -> Path:
     return out
 
 
-def _write_picture(run: DistrictRun, tile: Tile) -> Path:
-    """Plan view: every building (targets by status), the take-off points and the survey order from the depot."""
+def _write_picture(run: DistrictRun, tile: Tile, order: list[str]) -> Path:
+    """Plan view: every building (targets by status), the take-off points, the survey order."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -185,7 +200,6 @@ def _write_picture(run: DistrictRun, tile: Tile) -> Path:
         x, y = shapely.get_parts(ob.footprint)[0].exterior.xy
         ax.fill(x, y, color="#2e7d32", alpha=0.25, linewidth=0)
     depot = tile.geo.depot_xy or (0.0, 0.0)
-    _, order = totals(run, depot)
     pts = [depot] + [tuple(run.records[b]["takeoff_xy"]) for b in order] + [depot]
     ax.plot(
         [p[0] for p in pts], [p[1] for p in pts], "-", color="#1565c0", linewidth=0.8, label="survey order"
@@ -205,29 +219,31 @@ def _write_picture(run: DistrictRun, tile: Tile) -> Path:
     return out
 
 
-def _write_markdown(run: DistrictRun, tile: Tile) -> Path:
+def _write_markdown(run: DistrictRun, tile: Tile, summary: dict[str, Any], order: list[str]) -> Path:
     """``district.md``: totals, then a row per building, failures with their one-line error."""
     depot = tile.geo.depot_xy or (0.0, 0.0)
-    summary, order = totals(run, depot)
     k = tile.geo.site.plan.k
     clearance = tile.geo.site.plan.min_clearance_m
     lines = [
         f"# District: {tile.geo.site.source_path}",
         "",
-        f"- buildings: {summary['buildings']} targets, {summary['planned']} planned, {summary['failed']} failed"
+        f"- buildings: {summary['buildings']} targets, {summary['planned']} planned, "
+        f"{summary['failed']} failed"
         f" ({summary['resumed']} kept from an earlier run)",
         f"- photos: {summary['photos']}; batteries (flights): {summary['batteries']}; "
         f"flight time: {summary['flight_hours']:.2f} h",
         f"- survey order: nearest neighbour from the depot ({depot[0]:.0f}, {depot[1]:.0f}) m, "
         f"{summary['transit_km']:.2f} km between take-off points",
-        f"- vehicle-days: {summary['vehicle_days']:.2f} (one vehicle, {WORKDAY_H:g} h days, {SWAP_MIN:g} min per "
+        f"- vehicle-days: {summary['vehicle_days']:.2f} (one vehicle, {WORKDAY_H:g} h days, "
+        f"{SWAP_MIN:g} min per "
         f"battery swap, {TRANSIT_KM_H:g} km/h between sites)",
         f"- planned on {summary['engine']} ({summary['cpus']} CPUs) in {summary['wall_s']:.1f} s; "
         f"planning time summed over buildings {summary['plan_s_sum']:.1f} s",
         f"- clearance: every flight written passed the safety check ({clearance:g} m from every solid of "
         "the site model, vertically too); a building whose flights do not is failed",
         "",
-        f"| # | building | status | photos | flights | flight min | wall seen by >= {k} | plan s | notes | error |",
+        f"| # | building | status | photos | flights | flight min | wall seen by >= {k} | plan s "
+        "| notes | error |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     rank = {b: i + 1 for i, b in enumerate(order)}

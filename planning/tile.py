@@ -40,7 +40,7 @@ __all__ = ["Tile", "build_tile", "neighbourhood_model", "tile_scene"]
 
 @dataclass(frozen=True)
 class Tile:
-    """A district's geometry and its one site model; ``owners[i]`` is the building id of ``model.solids[i]``."""
+    """A district's geometry and its one site model; ``owners[i]``, a building id, owns ``solids[i]``."""
 
     geo: TileGeometry
     model: SiteModel
@@ -71,7 +71,7 @@ def build_tile(geo: TileGeometry) -> Tile:
 
 
 def neighbourhood_model(tile: Tile, building_id: str) -> SiteModel:
-    """The site model one building's survey reads: it as the target, its neighbourhood of the tile round it."""
+    """The site model one building's survey reads: it as the target, the tile's solids round it."""
     target = tile.building(building_id)
     footprint = target.footprint
     model = tile.model

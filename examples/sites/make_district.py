@@ -39,7 +39,7 @@ MIN_AREA_M2 = 4.0  # kiosks and transformer boxes smaller than this are not surv
 
 
 def area_m2(polygons: list[list[list[list[float]]]], lat0: float) -> float:
-    """The footprint's area (outer rings less holes), equirectangular: good to a fraction of a per cent here."""
+    """The footprint's area (outer rings less holes), equirectangular: close enough to choose by."""
     mx, my = metres(lat0)
 
     def ring(r: list[list[float]]) -> float:

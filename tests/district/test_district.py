@@ -216,7 +216,8 @@ def test_single_building_plan_does_not_import_ray(tmp_path: Path) -> None:
 
 def test_district_imports_neither_executor_simulator_nor_viewer() -> None:
     code = (
-        "import sys, district, district.cli, district.runner, district.summary, district.work, planning.tile\n"
+        "import sys, district, district.cli, district.runner, district.summary, district.work\n"
+        "import planning.tile\n"
         "bad = [m for m in sys.modules if m.split('.')[0] in ('executor', 'simulator', 'viewer', 'ray')]\n"
         "assert not bad, bad"
     )
