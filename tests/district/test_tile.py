@@ -170,3 +170,46 @@ def test_target_option_needs_a_known_building(tmp_path: Path) -> None:
         cwd=REPO,
     )
     assert done.returncode == 2 and "no building 'Q'" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_tile_with_a_reconnaissance_mesh_is_rasterised_once_and_clipped_per_building(
+    tmp_path: Path,
+) -> None:
+    """A DSM-like heightfield over the whole tile (a 6 m block between A and B): each building's
+    model holds the mesh's solids clipped to the box round it, and one standing far off is not in A's."""
+    import numpy as np
+    import trimesh
+
+    site = street(tmp_path)
+    geo0 = read_tile(site)
+    assert geo0 is not None
+    a, c = geo0.building("A").footprint, geo0.building("C").footprint
+    xs = np.arange(a.bounds[0] - 20, c.bounds[2] + 20, 1.0)
+    ys = np.arange(a.bounds[1] - 20, a.bounds[3] + 20, 1.0)
+    xx, yy = np.meshgrid(xs, ys)
+    between = geo0.building("B").footprint.centroid
+    zz = np.where((abs(xx - (between.x - 10)) < 2) & (abs(yy - between.y) < 2), 6.0, 0.0)  # a kiosk
+    ny, nx = zz.shape
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], axis=-1).reshape(-1, 4)
+    faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    mesh = trimesh.Trimesh(np.column_stack([xx.ravel(), yy.ravel(), zz.ravel()]), faces, process=False)
+    mesh.export(tmp_path / "dsm.obj")
+    frame = geo0.frame
+    site.write_text(
+        f"origin: {{lat: {frame.latitude_deg}, lon: {frame.longitude_deg}}}\nbuilding: b.geojson\nmesh: dsm.obj\n"
+    )
+    geo = read_tile(site)
+    assert geo is not None and geo.site_mesh is not None
+    tile = build_tile(geo)
+    mesh_solids = [s for s in tile.model.solids if s.label == "mesh"]
+    assert mesh_solids, "the kiosk is in the tile's model"
+    model_a = neighbourhood_model(tile, "A")
+    box_a = shapely.box(*a.buffer(MODEL_MARGIN_M).bounds)
+    clipped = [s for s in model_a.solids if s.label == "mesh"]
+    assert clipped and all(box_a.buffer(1e-6).covers(s.footprint) for s in clipped)
+    model_c = neighbourhood_model(tile, "C")
+    assert model_c.ground is tile.model.ground  # one terrain raster, shared, not copied
+    assert sum(s.footprint.area for s in model_c.solids if s.label == "mesh") < sum(
+        s.footprint.area for s in mesh_solids
+    )
