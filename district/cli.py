@@ -58,11 +58,13 @@ def run(
     show = not args.no_progress
 
     last_write = [0.0]
+    latest: list[object] = []
 
     def on_result(run: object, building_id: str) -> None:
         from district.runner import DistrictRun
 
         assert isinstance(run, DistrictRun)
+        latest[:] = [run]
         if time.perf_counter() - last_write[0] >= JSON_EVERY_S or len(run.records) == total:
             # every few seconds, not per result: rewriting N records N times is O(N^2) at 10 000
             write_district_json(run, tile, final=False)
@@ -81,7 +83,14 @@ def run(
         print(
             f"district: {total} buildings, tile model built in {time.perf_counter() - t0:.1f} s", flush=True
         )
-    run_result = run_district(tile, out, order, options, on_result=on_result)
+    try:
+        run_result = run_district(tile, out, order, options, on_result=on_result)
+    except KeyboardInterrupt:  # keep every finished building for the resume, then stop as asked
+        from district.runner import DistrictRun
+
+        if latest and isinstance(latest[0], DistrictRun):
+            write_district_json(latest[0], tile, final=False)
+        raise
     run_result.wall_s = time.perf_counter() - t0
     write_summary(run_result, tile)
     failed = [b for b, r in run_result.records.items() if r["status"] == "failed"]

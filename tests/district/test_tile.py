@@ -197,7 +197,8 @@ def test_a_tile_with_a_reconnaissance_mesh_is_rasterised_once_and_clipped_per_bu
     mesh.export(tmp_path / "dsm.obj")
     frame = geo0.frame
     site.write_text(
-        f"origin: {{lat: {frame.latitude_deg}, lon: {frame.longitude_deg}}}\nbuilding: b.geojson\nmesh: dsm.obj\n"
+        f"origin: {{lat: {frame.latitude_deg}, lon: {frame.longitude_deg}}}\n"
+        "building: b.geojson\nmesh: dsm.obj\n"
     )
     geo = read_tile(site)
     assert geo is not None and geo.site_mesh is not None
