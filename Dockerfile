@@ -27,6 +27,7 @@ COPY simulator/ simulator/
 COPY viewer/ viewer/
 COPY dataset/ dataset/
 COPY reconstruction/ reconstruction/
+COPY district/ district/
 COPY examples/ examples/
 # A plain (not editable) install; the example sites stay in /opt/archcapture/examples for "demo".
 # A compiler is there only for dependencies without a wheel for this platform (scikit-fmm builds

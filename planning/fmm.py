@@ -53,7 +53,8 @@ class ClearanceGrid:
         gy = self.y0 + np.arange(ny) * self.res
         xx, yy = np.meshgrid(gx, gy)
         shapely.prepare(geom)
-        return shapely.contains_xy(geom, xx, yy)
+        inside: np.ndarray = shapely.contains_xy(geom, xx, yy)
+        return inside
 
     def crop(self, bounds: tuple[float, float, float, float]) -> ClearanceGrid:
         """The part of the grid inside ``bounds`` (xmin, ymin, xmax, ymax), for a local route."""

@@ -266,7 +266,11 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
     locations, index_ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
     n_rays = len(origins)
     ii, jj = np.mgrid[0:ny, 0:nx]
-    corner = lambda di, dj: (ii + di) * (nx + 1) + (jj + dj)  # noqa: E731
+
+    def corner(di: int, dj: int) -> np.ndarray:
+        index: np.ndarray = (ii + di) * (nx + 1) + (jj + dj)
+        return index
+
     centre = (nx + 1) * (ny + 1) + ii * nx + jj
     cell_rays = np.stack([corner(0, 0), corner(0, 1), corner(1, 0), corner(1, 1), centre], axis=2)
     z = locations[:, 2] if len(locations) else np.zeros(0)
@@ -289,7 +293,8 @@ def _ray_columns(mesh: trimesh.Trimesh, grid: Raster) -> _Columns:
     lowest = np.where(odd | (count == 2), nth[:, 0], nth[:, 1])
 
     def per_cell(values: FloatArray) -> FloatArray:
-        return values[cell_rays]
+        out: FloatArray = values[cell_rays]
+        return out
 
     cell_has = per_cell(has.astype(float)).max(axis=2) > 0
     top = np.nanmax(np.where(per_cell(has.astype(float)) > 0, per_cell(highest), -np.inf), axis=2)

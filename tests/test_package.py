@@ -114,6 +114,7 @@ PUBLIC = {
         "Tour",
         "free_candidates",
         "free_space",
+        "free_view_depths",
         "normal_depths",
         "shrunk_note",
         "tour_through",

@@ -151,7 +151,10 @@ def test_the_build_context_builds_the_package(tmp_path: Path) -> None:
     )
     info = tmp_path / "archcapture.egg-info"
     top_level = set((info / "top_level.txt").read_text().split())
-    packages = {"archcapture", "missions", "planning", "executor", "simulator", "viewer", "dataset", "reconstruction"}
+    packages = {
+        "archcapture", "missions", "planning", "executor", "simulator", "viewer", "dataset", "reconstruction",
+        "district",
+    }
     assert top_level == packages
     assert "archcapture = archcapture.cli:main" in (info / "entry_points.txt").read_text()
     sources = (info / "SOURCES.txt").read_text().split()
