@@ -789,8 +789,13 @@ def _uphill(scene: Scene, layer: Layer, short: Patches | None) -> Patches | None
     front, a narrow gap), which flying higher over rising ground does not mend."""
     if short is None:
         return None
+    plan, model = scene.plan, scene.site_model
     hazards = obstacle_map(scene, layer.altitude_m, vertical_clearance_m(scene)).hazards
-    blocked = ~np.isfinite(free_view_depths(hazards, short, scene.plan.distance_m, scene.plan.min_clearance_m))
+    blocked = ~np.isfinite(free_view_depths(hazards, short, plan.distance_m, plan.min_clearance_m))
+    foot = model.ground_at(short.centres + GROUND_PROBE_M * short.normals)
+    ahead = model.ground_at(short.centres + plan.distance_m * short.normals)
+    blocked &= ahead - foot >= plan.min_clearance_m  # the ground rises in front (else a climb over
+    # trees and hedges costs a layer's planning for few views: left to the free space at their height)
     if not blocked.any():
         return None
     return Patches(short.centres[blocked], short.normals[blocked], short.widths[blocked])
