@@ -22,7 +22,7 @@ from missions.model import Camera, DroneLimits, PlanSettings
 from missions.site import SiteGeometry, SitePart, read_site, read_tile
 from planning.sitemodel import SiteModel, build_site_model
 
-__all__ = ["Level", "Obstacle", "Scene", "load_scene"]
+__all__ = ["Level", "Obstacle", "Scene", "load_scene", "model_levels", "model_obstacles"]
 
 
 # The site's parts are missions' one type (``missions.site.SitePart``: a local footprint extruded
@@ -122,26 +122,36 @@ def load_scene(site_path: str | Path) -> Scene:
         name=geo.name,
         site_file=site.source_path,
         frame=geo.frame,
-        levels=tuple(
-            Level(
-                s.footprint, s.bottom_m if s.bottom_m is not None else model.building_base_m, s.top_m, s.label
-            )
-            for s in model.solids
-            if s.target
-        ),
+        levels=model_levels(model),
         building_mesh=geo.building_mesh,
         site_mesh=geo.site_mesh,
-        obstacles=tuple(
-            Obstacle(s.footprint, s.bottom_m if s.bottom_m is not None else s.ground_m, s.top_m, s.label)
-            for s in model.solids
-            if s.declared and not s.target
-        ),
+        obstacles=model_obstacles(model),
         takeoff_xy=geo.takeoff_xy,
         camera=site.camera.to_camera(),
         drone=site.drone,
         plan=site.plan,
         site_model=model,
         notes=geo.notes,
+    )
+
+
+def model_levels(model: SiteModel) -> tuple[Level, ...]:
+    """The target's parts as the site model stands them: from their own bottom, else from the
+    lowest ground round the building."""
+    return tuple(
+        Level(s.footprint, s.bottom_m if s.bottom_m is not None else model.building_base_m, s.top_m, s.label)
+        for s in model.solids
+        if s.target
+    )
+
+
+def model_obstacles(model: SiteModel) -> tuple[Obstacle, ...]:
+    """The declared obstacles (not the mesh's cells) as the site model stands them: from their
+    own bottom, else from the ground they stand on."""
+    return tuple(
+        Obstacle(s.footprint, s.bottom_m if s.bottom_m is not None else s.ground_m, s.top_m, s.label)
+        for s in model.solids
+        if s.declared and not s.target
     )
 
 

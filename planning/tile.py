@@ -24,7 +24,7 @@ import shapely
 
 from missions.errors import SiteError
 from missions.site import SitePart, TileBuilding, TileGeometry, check_building_limits
-from planning.scene import Level, Obstacle, Scene
+from planning.scene import Scene, model_levels, model_obstacles
 from planning.sitemodel import (
     MODEL_MARGIN_M,
     SiteModel,
@@ -117,20 +117,10 @@ def tile_scene(tile: Tile, building_id: str) -> Scene:
         name=building_id,
         site_file=site.source_path,
         frame=geo.frame,
-        levels=tuple(
-            Level(
-                s.footprint, s.bottom_m if s.bottom_m is not None else model.building_base_m, s.top_m, s.label
-            )
-            for s in model.solids
-            if s.target
-        ),
+        levels=model_levels(model),
         building_mesh=None,
         site_mesh=geo.site_mesh,
-        obstacles=tuple(
-            Obstacle(s.footprint, s.bottom_m if s.bottom_m is not None else s.ground_m, s.top_m, s.label)
-            for s in model.solids
-            if s.declared and not s.target
-        ),
+        obstacles=model_obstacles(model),
         takeoff_xy=None,
         camera=site.camera.to_camera(),
         drone=site.drone,

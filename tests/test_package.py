@@ -82,7 +82,7 @@ PUBLIC = {
         "SplitError",
         "SurveyFileError",
     ],
-    "planning.scene": ["Level", "Obstacle", "Scene", "load_scene"],
+    "planning.scene": ["Level", "Obstacle", "Scene", "load_scene", "model_levels", "model_obstacles"],
     "planning.sitemodel": [
         "CELL_M",
         "HEIGHT_STEP_M",
