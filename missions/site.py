@@ -21,6 +21,7 @@ import json
 import math
 import re
 import warnings
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -904,6 +905,25 @@ class SiteGeometry:
         return path.resolve().parent.name if path.stem == "site" else path.stem
 
 
+def _local_parts(
+    parts: Sequence[tuple[shapely.Geometry, float, float, str]],
+    indices: Iterable[int],
+    frame: LocalFrame,
+    source: str,
+) -> tuple[SitePart, ...]:
+    """Lon/lat parts (shape, bottom, top, label) in local metres; ``indices`` are their features'
+    places in ``source``, named when a polygon has no area there."""
+    out = []
+    for index, (shape, low, high, label) in zip(indices, parts, strict=False):
+        local = _to_local(shape, frame)
+        if local.area < MIN_AREA_M2:
+            raise SiteError(
+                f"polygon has no area ({local.area:.3g} m2)", source=source, field=f"features[{index}].geometry"
+            )
+        out.append(SitePart(local, low, high, label))
+    return tuple(out)
+
+
 def _check_limits(site: SiteFile, building_top_m: float | None) -> None:
     """Limits no plan can meet, caught before planning: each names the field to change."""
     plan, drone = site.plan, site.drone
@@ -965,16 +985,7 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     )
     notes += origin_notes
 
-    levels: list[SitePart] = []
-    for index, (shape, low, high, label) in enumerate(parts):
-        local = _to_local(shape, frame)
-        if local.area < MIN_AREA_M2:
-            raise SiteError(
-                f"polygon has no area ({local.area:.3g} m2)",
-                source=building_source,
-                field=f"features[{index}].geometry",
-            )
-        levels.append(SitePart(local, low, high, label))
+    levels = list(_local_parts(parts, range(len(parts)), frame, building_source))
     if levels:
         away = shapely.distance(shapely.Point(0.0, 0.0), shapely.union_all([lv.footprint for lv in levels]))
         if away > MAX_ORIGIN_DISTANCE_M:
@@ -1173,17 +1184,8 @@ def read_tile(site_path: str | Path) -> TileGeometry | None:
     frame, notes = _origin(site, shapely.union_all([s for parts in lonlat.values() for s, *_ in parts]), None)
     buildings = []
     for building_id, parts in lonlat.items():
-        local = []
-        for index, (shape, low, high, label) in zip(groups[building_id], parts, strict=False):
-            part = _to_local(shape, frame)
-            if part.area < MIN_AREA_M2:
-                raise SiteError(
-                    f"polygon has no area ({part.area:.3g} m2)",
-                    source=source,
-                    field=f"features[{index}].geometry",
-                )
-            local.append(SitePart(part, low, high, label))
-        buildings.append(TileBuilding(building_id, tuple(local), tuple(groups[building_id])))
+        local = _local_parts(parts, groups[building_id], frame, source)
+        buildings.append(TileBuilding(building_id, local, tuple(groups[building_id])))
     site_mesh = None
     if site.mesh is not None:
         site_mesh = _to_local_mesh(site, _read_mesh(site, site.mesh, "mesh"), frame, "mesh")
