@@ -258,12 +258,41 @@ def keepout_at(survey: Survey, z_m: float, margin_m: float) -> shapely.Geometry:
     c = survey.plan.min_clearance_m
     model = _model_solids(survey)
     if model:
-        shapes = [s.geometry for s in model if s.bottom_m - c < z_m < s.top_m + c]
+        standing = tuple(i for i, s in enumerate(model) if s.bottom_m - c < z_m < s.top_m + c)
+        shapes = [model[i].geometry for i in standing]
     else:
-        shapes = [s.geometry for s in _solids(survey) if z_m < s.top_m + TOLERANCE_M]
+        legacy = _solids(survey)
+        standing = tuple(i for i, s in enumerate(legacy) if z_m < s.top_m + TOLERANCE_M)
+        shapes = [legacy[i].geometry for i in standing]
     if not shapes:
         return shapely.Polygon()
-    return shapely.union_all(shapes).buffer(margin_m, quad_segs=8)
+    cache = _keepout_cache(survey)
+    key = (standing, margin_m)
+    if key not in cache:
+        union = cache.get((standing, None))
+        if union is None:
+            union = cache[(standing, None)] = shapely.union_all(shapes)
+        cache[key] = union.buffer(margin_m, quad_segs=8)
+    return cache[key]
+
+
+_KEEPOUT_CACHE: dict[int, tuple[Survey, dict[tuple[tuple[int, ...], float | None], shapely.Geometry]]] = {}
+
+
+def _keepout_cache(survey: Survey) -> dict[tuple[tuple[int, ...], float | None], shapely.Geometry]:
+    """Per survey object: the union of each set of standing cross-sections, and its grown zones.
+
+    A site model's cross-sections are many staircase outlines; their union costs about 0.2 s, and
+    the splitter asks the same heights again for every flight and every set of outputs.
+    """
+    cached = _KEEPOUT_CACHE.get(id(survey))
+    if cached is not None and cached[0] is survey:
+        return cached[1]
+    if len(_KEEPOUT_CACHE) > 8:
+        _KEEPOUT_CACHE.clear()
+    zones: dict[tuple[tuple[int, ...], float | None], shapely.Geometry] = {}
+    _KEEPOUT_CACHE[id(survey)] = (survey, zones)
+    return zones
 
 
 def _off_mission(legs: Sequence[Leg], survey: Survey) -> np.ndarray:

@@ -37,7 +37,7 @@ class ClearanceGrid:
     x0: float
     y0: float
     res: float
-    clearance: FloatArray  # (ny, nx): exact distance near hazards, a lower bound (edt) farther out
+    clearance: FloatArray  # (ny, nx): exact distance near hazards, 0 within 0.75 cell, a lower bound (edt) farther out
 
     def cell(self, xy: FloatArray) -> tuple[int, int]:
         """Row and column of the cell containing ``xy`` (clipped to the grid)."""
@@ -73,7 +73,7 @@ class ClearanceGrid:
         return np.column_stack([self.x0 + cells[:, 1] * self.res, self.y0 + cells[:, 0] * self.res])
 
 
-def nearest_distance(points: FloatArray, geom: BaseGeometry) -> FloatArray:
+def nearest_distance(points: FloatArray, geom: BaseGeometry, *, outside: bool = False) -> FloatArray:
     """Exact distances from points (N, 2) to ``geom``, through an STR-tree of its outline's segments.
 
     A site model's hazards are many parts with long staircase outlines; asking the whole
@@ -82,6 +82,7 @@ def nearest_distance(points: FloatArray, geom: BaseGeometry) -> FloatArray:
     else its distance to the nearest segment of its rings (GEOS computes it so too, segment by
     segment: the values are the same to the bit), so the tree holds single segments: 1.4 x
     faster on a district's crowded neighbourhoods (``benchmarks/bench_district.py``).
+    ``outside``: the caller knows no point lies in ``geom``, so the test for inside is skipped.
     """
     parts = shapely.get_parts(geom)
     if len(parts) == 0:
@@ -97,7 +98,7 @@ def nearest_distance(points: FloatArray, geom: BaseGeometry) -> FloatArray:
     (idx_pt, _), dist = tree.query_nearest(pts, return_distance=True, all_matches=False)
     out = np.full(len(points), np.inf)
     out[idx_pt] = dist
-    if polygonal.any():  # inside (or on) a part: 0, as GEOS says
+    if polygonal.any() and not outside:  # inside (or on) a part: 0, as GEOS says
         inside, _ = shapely.STRtree(parts[polygonal]).query(pts, predicate="intersects")
         out[inside] = 0.0
     return out
@@ -119,9 +120,11 @@ def make_grid(hazards: BaseGeometry, bounds: tuple[float, float, float, float]) 
         inside = shapely.contains_xy(grown, gx, gy)
         clearance = ndimage.distance_transform_edt(~inside) * res - 0.75 * res
         clearance[inside] = 0.0
-        # near the hazards, where routes squeeze through gaps, the raster gets exact distances
-        near = clearance < EXACT_BAND_M
-        clearance[near] = nearest_distance(np.column_stack([gx[near], gy[near]]), hazards)
+        # near the hazards, where routes squeeze through gaps, the raster gets exact distances;
+        # cells within 0.75 cell of a hazard keep 0, a lower bound that every threshold read off
+        # the grid (min clearance + half a cell and more) already forbids: about half the band
+        near = (clearance < EXACT_BAND_M) & ~inside
+        clearance[near] = nearest_distance(np.column_stack([gx[near], gy[near]]), hazards, outside=True)
     return ClearanceGrid(float(xs[0]), float(ys[0]), res, clearance)
 
 

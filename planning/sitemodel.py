@@ -108,10 +108,15 @@ class Raster:
         """The union of the cells (full squares) where ``mask`` is set, as polygons."""
         if not mask.any():
             return EMPTY
-        transform = Affine(self.res, 0.0, self.x0 - self.res / 2, 0.0, self.res, self.y0 - self.res / 2)
-        shapes = rasterio.features.shapes(
-            mask.astype(np.uint8), mask=mask, transform=transform, connectivity=4
-        )
+        # polygonise only the rows and columns that hold a set cell: a ladder's upper rungs are small
+        rows = np.flatnonzero(mask.any(axis=1))
+        cols = np.flatnonzero(mask.any(axis=0))
+        i0, i1, j0, j1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+        window = np.ascontiguousarray(mask[i0:i1, j0:j1])
+        x0 = self.x0 + (j0 - 0.5) * self.res
+        y0 = self.y0 + (i0 - 0.5) * self.res
+        transform = Affine(self.res, 0.0, x0, 0.0, self.res, y0)
+        shapes = rasterio.features.shapes(window.astype(np.uint8), mask=window, transform=transform, connectivity=4)
         polys = [shapely.geometry.shape(geom) for geom, _ in shapes]
         return shapely.union_all(polys)
 
