@@ -1,8 +1,9 @@
 """An independent 3-D check of a survey's wall coverage, and the evenly spaced baseline.
 
 Independent of ``planning.visibility`` on purpose: it knows nothing of slices, candidates or
-the 2-D occlusion test. The building (level extrusions, or the building mesh) and the obstacles
-(extrusions, plus the reconnaissance mesh) become one trimesh scene; wall patches of about
+the 2-D occlusion test. The building (level extrusions, or the building mesh) and the site model
+round it (declared obstacles, the reconnaissance mesh's cells with the target taken out, the
+terrain: the solids every stage reads) become one trimesh scene; wall patches of about
 1 m x 1 m are laid on every exterior wall; a photo sees a patch when the patch centre is inside
 its frustum (from heading, gimbal pitch and both fields of view), within range (3 d), at most
 70 degrees from the patch normal, and the ray from the camera to the patch hits nothing first.
@@ -19,7 +20,6 @@ photos evenly spaced along the plain offset loop, each facing the nearest wall.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -127,10 +127,51 @@ def _level_patches(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     c, n, a = np.vstack(centres), np.vstack(normals), np.concatenate(areas)
     probe = c + INTERNAL_PROBE_M * n
     inside = np.zeros(len(c), bool)
-    for solid in (*scene.levels, *scene.obstacles):  # internal walls, and party walls against a neighbour
-        in_z = (probe[:, 2] >= solid.min_height_m) & (probe[:, 2] <= solid.height_m)
-        inside |= in_z & shapely.contains_xy(solid.footprint, probe[:, 0], probe[:, 1])
+    # internal walls, party walls against a neighbour, wall below the ground of a slope
+    for footprint, lo, hi in _solids(scene):
+        in_z = (probe[:, 2] >= lo) & (probe[:, 2] <= hi)
+        inside |= in_z & shapely.contains_xy(footprint, probe[:, 0], probe[:, 1])
     return c[~inside], n[~inside], a[~inside]
+
+
+def _reach(scene: Scene) -> tuple[float, float, float, float]:
+    """The box every line of sight of a check lies in: the target grown by the longest range a
+    wall or roof photo is counted at (a site model's terrain spans far more, at no use here)."""
+    top = scene.building_top_m - scene.base_m + scene.plan.roof_height_above_m
+    margin = RANGE_FACTOR * max(scene.plan.distance_m, top) + 1.0
+    if scene.levels:
+        x0, y0, x1, y1 = shapely.union_all([lv.footprint for lv in scene.levels]).bounds
+    else:
+        assert scene.building_mesh is not None
+        (x0, y0, _), (x1, y1, _) = scene.building_mesh.bounds
+    return x0 - margin, y0 - margin, x1 + margin, y1 + margin
+
+
+def _solids(scene: Scene) -> list[tuple[shapely.Geometry, float, float]]:
+    """Every solid of the site as (footprint, bottom, top): the target's levels and what the site
+    model stands round them (declared obstacles, the reconnaissance mesh's cells with the target
+    taken out, the terrain). The one geometry the planner reads; the raw mesh would hide the
+    target's walls behind its own smeared DSM copy of them."""
+    model = scene.site_model
+    floor = (float(np.nanmin(model.ground.z)) if model.ground is not None else 0.0) - 1.0
+    out = [(lv.footprint, lv.min_height_m, lv.height_m) for lv in scene.levels]
+    x0, y0, x1, y1 = _reach(scene)
+    for sd in model.solids:
+        if sd.target or sd.footprint.is_empty:
+            continue
+        footprint = shapely.clip_by_rect(sd.footprint, x0, y0, x1, y1)
+        if footprint.is_empty:
+            continue
+        if sd.kind == "obstacle" and not sd.declared:
+            # the mesh's cells by the walls are the DSM's smear of the target (the planner keeps
+            # clear of them as building): not something standing in front of its walls
+            footprint = footprint.difference(model.target_zone)
+            if footprint.is_empty:
+                continue
+        out.append(
+            (footprint, sd.bottom_m if sd.bottom_m is not None else min(floor, sd.top_m - 0.05), sd.top_m)
+        )
+    return out
 
 
 def _mesh_patches(mesh: trimesh.Trimesh, seed: int) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -154,51 +195,83 @@ def observable(scene: Scene, centres: FloatArray, normals: FloatArray) -> npt.ND
     within 60 degrees of the normal, in plain sight of the patch, keeps min clearance from every
     solid at its height. Walls deep in a light well, a notch between parts or a slot fail it."""
     plan = scene.plan
-    solids = (*scene.levels, *scene.obstacles)
+    solids = _solids(scene)
     ok = np.zeros(len(centres), bool)
     rows_z = np.round(centres[:, 2], 2)
+    turns = [
+        (d, a) for d in (plan.min_clearance_m + plan.gps_error_m, plan.distance_m) for a in OBSERVE_ANGLES_DEG
+    ]
     for z in np.unique(rows_z):
         rows = np.flatnonzero(rows_z == z)
-        here = [sd.footprint for sd in solids if sd.min_height_m <= z <= sd.height_m]
-        if not here:
+        here = np.array(
+            [part for footprint, lo, hi in solids if lo <= z <= hi for part in shapely.get_parts(footprint)]
+        )
+        if not len(here):
             ok[rows] = True
             continue
-        blocker = shapely.union_all(here)
-        shapely.prepare(blocker)
-        for dist in (plan.min_clearance_m + plan.gps_error_m, plan.distance_m):
-            for ang in np.radians(OBSERVE_ANGLES_DEG):
-                c, s_ = math.cos(ang), math.sin(ang)
-                n2 = normals[rows, :2] @ np.array([[c, s_], [-s_, c]])
-                probe = centres[rows, :2] + dist * n2
-                free = shapely.distance(shapely.points(probe), blocker) >= plan.min_clearance_m - 1e-6
-                start = centres[rows, :2] + RAY_EPS_M * normals[rows, :2]
-                sight = shapely.linestrings(np.stack([start, probe], axis=1))
-                free &= ~shapely.intersects(sight, blocker)
-                ok[rows] |= free
+        probes, sights = [], []
+        for dist, ang_deg in turns:
+            c, s_ = math.cos(math.radians(ang_deg)), math.sin(math.radians(ang_deg))
+            probe = centres[rows, :2] + dist * (normals[rows, :2] @ np.array([[c, s_], [-s_, c]]))
+            start = centres[rows, :2] + RAY_EPS_M * normals[rows, :2]
+            probes.append(probe)
+            sights.append(np.stack([start, probe], axis=1))
+        # the many probes go in the tree and the solids' parts ask it (each part prepared once)
+        blocked = np.zeros(len(turns) * len(rows), bool)
+        _, near = shapely.STRtree(shapely.points(np.vstack(probes))).query(
+            here, predicate="dwithin", distance=plan.min_clearance_m - 1e-6
+        )
+        _, hit = shapely.STRtree(shapely.linestrings(np.concatenate(sights))).query(
+            here, predicate="intersects"
+        )
+        blocked[near] = True
+        blocked[hit] = True
+        ok[rows] |= (~blocked.reshape(len(turns), len(rows))).any(axis=0)
     return ok
 
 
-def _extrude(geom: shapely.Geometry, lo: float, hi: float) -> list[trimesh.Trimesh]:
-    out = []
-    for poly in as_polygons(geom):
-        m = trimesh.creation.extrude_polygon(poly, max(hi - lo, 0.05))
-        m.apply_translation([0.0, 0.0, lo])
-        out.append(m)
-    return out
+def _prism(poly: shapely.Polygon, lo: float, hi: float) -> tuple[FloatArray, np.ndarray]:
+    """Vertices and faces of ``poly`` stood from ``lo`` to ``hi`` (caps triangulated, sides as quads)."""
+    hi = max(hi, lo + 0.05)
+    cap_v, cap_f = trimesh.creation.triangulate_polygon(poly)
+    cap_v = np.asarray(cap_v, float)
+    n = len(cap_v)
+    vertices = [np.column_stack([cap_v, np.full(n, lo)]), np.column_stack([cap_v, np.full(n, hi)])]
+    faces = [np.asarray(cap_f)[:, ::-1], np.asarray(cap_f) + n]
+    base = 2 * n
+    for ring in (poly.exterior, *poly.interiors):
+        xy = np.asarray(ring.coords, float)[:-1, :2]
+        m = len(xy)
+        if m < 2:
+            continue
+        vertices += [np.column_stack([xy, np.full(m, lo)]), np.column_stack([xy, np.full(m, hi)])]
+        i = np.arange(m)
+        j = (i + 1) % m
+        a, b, c, d = base + i, base + j, base + m + j, base + m + i
+        faces += [np.column_stack([a, b, c]), np.column_stack([a, c, d])]
+        base += 2 * m
+    return np.vstack(vertices), np.vstack(faces)
+
+
+def _extrude(geom: shapely.Geometry, lo: float, hi: float) -> list[tuple[FloatArray, np.ndarray]]:
+    """Prisms of ``geom``'s polygons: a site model has thousands of parts, and the ray caster needs
+    only triangles (orientation and merged vertices do not matter to a hit test)."""
+    return [_prism(poly, lo, hi) for poly in as_polygons(geom)]
 
 
 def scene_mesh(scene: Scene) -> trimesh.Trimesh:
-    """Building, obstacles and reconnaissance mesh as one triangle soup for ray casting."""
-    parts: list[trimesh.Trimesh] = []
-    for lv in scene.levels:
-        parts += _extrude(lv.footprint, lv.min_height_m, lv.height_m)
+    """The target and every solid of the site model (``_solids``) as one triangle soup for ray casting."""
+    parts: list[tuple[FloatArray, np.ndarray]] = []
     if scene.building_mesh is not None and not scene.levels:
-        parts.append(scene.building_mesh)
-    for ob in scene.obstacles:
-        parts += _extrude(ob.footprint, ob.min_height_m, ob.height_m)
-    if scene.site_mesh is not None:
-        parts.append(scene.site_mesh)
-    return cast(trimesh.Trimesh, trimesh.util.concatenate(parts))
+        parts.append((np.asarray(scene.building_mesh.vertices, float), np.asarray(scene.building_mesh.faces)))
+    for footprint, lo, hi in _solids(scene):
+        parts += _extrude(footprint, lo, hi)
+    if not parts:
+        return trimesh.Trimesh()
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+    vertices = np.vstack([v for v, _ in parts])
+    faces = np.vstack([f + o for (_, f), o in zip(parts, offsets, strict=True)])
+    return trimesh.Trimesh(vertices, faces, process=False)
 
 
 @dataclass(frozen=True)
@@ -349,14 +422,15 @@ def roof_patches_3d(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     return c, np.tile([0.0, 0.0, 1.0], (len(c), 1)), np.full(len(c), PATCH_SIZE_M**2)
 
 
-def evaluate_roof(survey: Survey, scene: Scene) -> Evaluation:
+def evaluate_roof(survey: Survey, scene: Scene, *, mesh: trimesh.Trimesh | None = None) -> Evaluation:
     """The roof mission's nadir photos against the roof patches (same frustum and ray test as the walls;
     range: the roof flight's height above the lowest roof, times ``RANGE_FACTOR``).
 
-    The rays go through the levels and obstacles but not the reconnaissance mesh: that holds the
-    building's own roof too (LoD2 ridges above LoD1 blocks), which would hide the roof from itself.
+    The rays go through the target's levels and the site model round them, not the raw
+    reconnaissance mesh: that holds the building's own roof too (LoD2 ridges above LoD1 blocks),
+    which would hide the roof from itself.
     """
-    mesh = scene_mesh(dataclasses.replace(scene, site_mesh=None))
+    mesh = mesh if mesh is not None else scene_mesh(scene)
     centres, normals, areas = roof_patches_3d(scene)
     photos = [
         Photo(it.x_m, it.y_m, it.z_m, it.heading_deg, it.gimbal_pitch_deg)

@@ -20,7 +20,14 @@ from shapely.geometry.base import BaseGeometry
 
 from planning.geometry import FloatArray
 
-__all__ = ["GRID_MAX_CELLS", "GRID_RESOLUTION_M", "ClearanceGrid", "fm2_route", "make_grid", "nearest_distance"]
+__all__ = [
+    "GRID_MAX_CELLS",
+    "GRID_RESOLUTION_M",
+    "ClearanceGrid",
+    "fm2_route",
+    "make_grid",
+    "nearest_distance",
+]
 
 GRID_RESOLUTION_M = 0.4  # preferred grid cell size
 GRID_MAX_CELLS = 400_000  # the cell size grows for large sites to keep FMM under ~0.3 s
@@ -37,7 +44,7 @@ class ClearanceGrid:
     x0: float
     y0: float
     res: float
-    clearance: FloatArray  # (ny, nx): exact distance near hazards, 0 within 0.75 cell, a lower bound (edt) farther out
+    clearance: FloatArray  # (ny, nx): exact near hazards, 0 within 0.75 cell, a lower bound (edt) farther out
 
     def cell(self, xy: FloatArray) -> tuple[int, int]:
         """Row and column of the cell containing ``xy`` (clipped to the grid)."""
@@ -64,7 +71,10 @@ class ClearanceGrid:
         i0 = int(np.clip(math.floor((bounds[1] - self.y0) / self.res), 0, ny - 1))
         i1 = int(np.clip(math.ceil((bounds[3] - self.y0) / self.res), 0, ny - 1))
         return ClearanceGrid(
-            self.x0 + j0 * self.res, self.y0 + i0 * self.res, self.res, self.clearance[i0 : i1 + 1, j0 : j1 + 1]
+            self.x0 + j0 * self.res,
+            self.y0 + i0 * self.res,
+            self.res,
+            self.clearance[i0 : i1 + 1, j0 : j1 + 1],
         )
 
     def xy(self, cells: np.ndarray) -> FloatArray:

@@ -276,7 +276,7 @@ def write_report(
             if evaluate:
                 check = check_scene(scene)
                 ours = evaluate_survey(survey, scene, check=check)
-                roof = evaluate_roof(survey, scene) if meanwhile is not None else None
+                roof = evaluate_roof(survey, scene, mesh=check.mesh) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
                 if on_stage is not None:
                     on_stage("3-D check", time.perf_counter() - t0)
@@ -289,15 +289,13 @@ def write_report(
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     plan = survey.plan
-    unseen = shortfall(details.walls, plan.k, plan.range_m, plan.max_incidence_deg).lines(plan.k)
+    unseen = shortfall(details.walls, plan.k, plan.range_m, plan.max_incidence_deg, ours).lines(plan.k)
     if ours is not None:
         unseen.append(
             f"Share of the wall any plan could see (free space in front at the flight clearance, "
             f"`planning.evaluate`): {_pct(ours.observable_fraction)} %."
         )
     path = out / "report.md"
-    text = report_markdown(
-        survey, ours, base, [p.name for p, _ in jobs], scene.site_model.summary(), unseen
-    )
+    text = report_markdown(survey, ours, base, [p.name for p, _ in jobs], scene.site_model.summary(), unseen)
     path.write_text(text, encoding="utf-8")
     return path

@@ -116,7 +116,9 @@ class Raster:
         x0 = self.x0 + (j0 - 0.5) * self.res
         y0 = self.y0 + (i0 - 0.5) * self.res
         transform = Affine(self.res, 0.0, x0, 0.0, self.res, y0)
-        shapes = rasterio.features.shapes(window.astype(np.uint8), mask=window, transform=transform, connectivity=4)
+        shapes = rasterio.features.shapes(
+            window.astype(np.uint8), mask=window, transform=transform, connectivity=4
+        )
         polys = [shapely.geometry.shape(geom) for geom, _ in shapes]
         return shapely.union_all(polys)
 

@@ -21,7 +21,7 @@ from missions.safety import check_flight
 from missions.split import split_survey
 from planning import plan_details
 from planning.boundary import roof_surfaces
-from planning.evaluate import evaluate_survey
+from planning.evaluate import Photo, check_scene, count_views, evaluate_survey
 from planning.obstacles import obstacle_map
 from planning.scene import load_scene
 from planning.sitemodel import CELL_M, build_site_model
@@ -203,7 +203,14 @@ def test_uphill_wall_on_a_steep_slope_is_photographed_from_above_its_rising_grou
     k = survey.plan.k
     cam = scene.camera
     counts = [
-        _views_of(np.array([x, north_y + 0.05, z]), np.array([0.0, 1.0, 0.0]), survey, cam.hfov_deg, cam.vfov_deg, rise)
+        _views_of(
+            np.array([x, north_y + 0.05, z]),
+            np.array([0.0, 1.0, 0.0]),
+            survey,
+            cam.hfov_deg,
+            cam.vfov_deg,
+            rise,
+        )
         for x in np.linspace(-6.0, 6.0, 13)
         for z in np.linspace(foot + 0.5, top - 0.5, 4)
     ]
@@ -272,3 +279,27 @@ def test_obstacle_map_keeps_the_targets_own_dsm_cells_in_the_building_role() -> 
     assert omap.building.contains(shapely.Point(10.0 + 0.6 * CELL_M, 0.0))
     assert not omap.obstacles.contains(shapely.Point(10.0 + 0.6 * CELL_M, 0.0))
     assert omap.obstacles.contains(shapely.Point(0.0, -11.0))
+
+
+def test_report_check_sees_the_targets_walls_through_its_own_dsm_but_not_through_a_crown() -> None:
+    # the raw DSM holds the target, its walls smeared over a cell: as an occluder it hid every
+    # wall of a DSM site from every photo (the report's 3-D check read 11 % on Lasipalatsi)
+    mesh = _heightfield(_dsm)
+    scene = dataclasses.replace(make_scene([(box(-10, -6, 10, 6), 0, 9)]), site_mesh=mesh, site_model=None)
+    check = check_scene(scene)
+    east = Photo(16.0, 0.0, 4.5, 270.0, 0.0)  # 6 m out, facing the east wall
+    south = Photo(0.0, -17.0, 4.5, 0.0, 0.0)  # the 10 m crown stands between it and the south wall
+    views = count_views(scene, [east], check.mesh, check.centres, check.normals)
+    facing_east = (
+        (check.normals[:, 0] > 0.9)
+        & (np.abs(check.centres[:, 1]) < 2)
+        & (np.abs(check.centres[:, 2] - 4.5) < 1.5)
+    )
+    assert facing_east.sum() >= 4
+    assert (views[facing_east] == 1).all()
+    views = count_views(scene, [south], check.mesh, check.centres, check.normals)
+    behind_crown = (
+        (check.normals[:, 1] < -0.9) & (np.abs(check.centres[:, 0]) < 0.6) & (check.centres[:, 2] < 8)
+    )
+    assert behind_crown.any()
+    assert (views[behind_crown] == 0).all()
