@@ -18,7 +18,14 @@ from shapely.geometry.base import BaseGeometry
 from planning.geometry import EMPTY, as_polygons
 from planning.scene import Scene
 
-__all__ = ["MeshSlice", "building_at", "clearance_building_at", "footprint_all", "roof_surfaces", "slice_mesh"]
+__all__ = [
+    "MeshSlice",
+    "building_at",
+    "clearance_building_at",
+    "footprint_all",
+    "roof_surfaces",
+    "slice_mesh",
+]
 
 ROOF_STEP_M = 0.25  # levels whose tops differ by less than this (in a chain) share one roof surface
 
@@ -39,6 +46,19 @@ class MeshSlice:
     closed_pieces: int = 0  # open section lines closed by joining their ends
 
 
+def _union_of_near_equal(a: BaseGeometry, b: BaseGeometry) -> BaseGeometry:
+    """``a`` united with ``b``, nearly the same shape (a closing and what it closed).
+
+    GEOS's overlay can drop a hole that both carry, a hair apart (a courtyard at some rotations
+    came out filled in: 96 m2 of wall left out). When ``a`` covers ``b`` (to 0.1 um) the union is
+    ``a``, and a union that came out larger than that is replaced by it.
+    """
+    union = shapely.union_all([a, b])
+    if union.area > a.area + 1e-6 and a.buffer(1e-7).covers(b):
+        return a
+    return union
+
+
 def _clean(geom: BaseGeometry) -> BaseGeometry:
     """Valid polygons with slivers between parts and tiny holes closed (morphological closing)."""
     polys = as_polygons(shapely.make_valid(geom))
@@ -48,7 +68,7 @@ def _clean(geom: BaseGeometry) -> BaseGeometry:
     closed = merged.buffer(SLIVER_CLOSE_M, quad_segs=2, join_style="mitre").buffer(
         -SLIVER_CLOSE_M, quad_segs=2, join_style="mitre"
     )
-    closed = shapely.union_all([closed, merged])
+    closed = _union_of_near_equal(closed, merged)
     out = []
     for p in as_polygons(closed):
         holes = [h for h in p.interiors if shapely.Polygon(h).area >= MIN_HOLE_AREA_M2]

@@ -735,7 +735,7 @@ def _plan_layer(
         return [], [], math.inf
     omap = obstacle_map(scene, layer.altitude_m, vertical_clearance_m(scene))
     notes = list(omap.notes)
-    loops, loop_notes = offset_loops(walls, plan.distance_m)
+    loops, loop_notes = offset_loops(walls, plan.distance_m, vertical_clearance_m(scene))
     notes += [f"layer at {layer.altitude_m:.1f} m: {n}" for n in loop_notes]
     timer.lap("obstacle_map")
     region = (

@@ -1,6 +1,7 @@
 """Acceptance on real, crowded sites (issue 9), judged independently (crowded_checks.py).
 
-Each DSM site in examples/sites is planned once with the real CLI (``archcapture plan``) and
+Each DSM site in examples/sites, and two made on the fly by ``dsm_sites.py`` (shapes the
+planner was not tuned on), is planned once with the real CLI (``archcapture plan``) and
 the flown ``plans/flight-NN.plan`` files are judged against the site's own data: its
 reconnaissance mesh, DEM, declared levels and obstacles, camera and drone limits. The
 thresholds are the issue's Done-when (they are not the planner's):
@@ -25,6 +26,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import crowded_checks as checks
+import dsm_sites
 from judge import ROOF_K_MIN, SHARE_OF_BOUND_MIN, WALL_K_MIN
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,6 +36,9 @@ SITES = [
     "delft-3dbag-dsm",
     "denhaag-3dbag-row",  # attached on two sides
     "helsinki-kamppi-slope",  # ground rises 9.3 m across the footprint, dem.tif
+    # made on the fly (dsm_sites.py), never planned while the planner was tuned:
+    "gen-courtyard",  # a 12 x 8 m courtyard, narrower than twice the distance; crowns 1-4 m out
+    "gen-t-block",  # a T-shaped block, crowns 1-2.5 m and neighbours 2-4 m from its walls
 ]
 
 
@@ -52,7 +57,10 @@ def judged(tmp_path_factory):
     def get(name: str) -> dict:
         if name not in _CACHE:
             out = tmp_path_factory.mktemp(name) / "out"
-            site_yaml = REPO / "examples" / "sites" / name / "site.yaml"
+            if name in dsm_sites.SPECS:
+                site_yaml = dsm_sites.write_site(name, tmp_path_factory.mktemp(name) / "site")
+            else:
+                site_yaml = REPO / "examples" / "sites" / name / "site.yaml"
             t0 = time.perf_counter()
             run = subprocess.run(
                 [*_cli(), "plan", str(site_yaml), "-o", str(out), "--no-progress"],

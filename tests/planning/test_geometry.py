@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from scenes import CAMERA, box, courtyard_scene, make_scene, setback_scene, square_scene
 
 from planning.altitudes import band_layers, height_bands, plan_layers
@@ -75,6 +76,32 @@ def test_courtyard_flown_from_inside_when_it_fits_and_reported_otherwise() -> No
     loops, notes = offset_loops(small, 8.0)
     assert [lp.courtyard for lp in loops] == [False]
     assert "courtyard" in notes[0] and "skipped" in notes[0]
+
+
+def test_courtyard_too_narrow_for_the_distance_gets_a_loop_nearer_its_walls_down_to_the_clearance() -> None:
+    small = box(0, 0, 30, 30).difference(box(10, 10, 20, 20))
+    loops, notes = offset_loops(small, 8.0, 3.0)
+    assert [lp.courtyard for lp in loops] == [False, True]
+    inner = shapely.LinearRing(loops[1].points)
+    gap = shapely.distance(shapely.points(loops[1].points), box(10, 10, 20, 20).exterior)
+    assert 3.0 - 1e-6 <= gap.min() and gap.max() < 5.0 + 1e-6  # as far out as 10 m of court allows
+    assert box(10, 10, 20, 20).contains(inner)
+    assert "flown from the free space inside it" in notes[0]
+    slot = box(0, 0, 30, 30).difference(box(10, 10, 15, 20))  # 5 m wide: no room at 3 m from both sides
+    loops, notes = offset_loops(slot, 8.0, 3.0)
+    assert [lp.courtyard for lp in loops] == [False] and "skipped" in notes[0]
+
+
+def test_a_courtyard_survives_the_footprint_clean_up_at_every_rotation() -> None:
+    # GEOS's union of a closing and its original, a hair apart, filled this courtyard in at 4 of
+    # 180 rotations (57, 58.5, 75 and 75.5 degrees): its 96 m2 of wall were never planned
+    ring = box(-14, -12, 14, 12).difference(box(-6, -4, 6, 4))
+    for tenths in range(0, 900, 5):
+        turned = shapely.affinity.rotate(ring, tenths / 10.0, origin=(0, 0))
+        scene = make_scene([(turned, 0.0, 12.0)])
+        walls = building_at(scene, 3.0)
+        assert walls.area == pytest.approx(ring.area, rel=1e-6), tenths / 10.0
+        assert len(walls.interiors) == 1
 
 
 def test_patch_count_of_the_square() -> None:

@@ -23,7 +23,9 @@ from planning.evaluate import baseline_photos, evaluate_photos, evaluate_survey
 
 ROOT = Path(__file__).resolve().parents[2]
 # one building per site; the district tile (many buildings) has its own tests in tests/district
-SITES = sorted(p for p in (ROOT / "examples" / "sites").glob("*/site.yaml") if p.parent.name != "helsinki-district")
+SITES = sorted(
+    p for p in (ROOT / "examples" / "sites").glob("*/site.yaml") if p.parent.name != "helsinki-district"
+)
 
 
 def test_public_names() -> None:
@@ -208,7 +210,9 @@ def test_building_mesh_and_open_site_mesh() -> None:
     trunk = trimesh.creation.cylinder(radius=1.5, height=9)
     trunk.apply_translation([20, -8, 4.5])
     site = trimesh.util.concatenate([ground, neighbour, trunk, building])
-    scene = dataclasses.replace(make_scene([], roof=True), building_mesh=building, site_mesh=site, site_model=None)
+    scene = dataclasses.replace(
+        make_scene([], roof=True), building_mesh=building, site_mesh=site, site_model=None
+    )
     survey = plan_survey(scene)
     _assert_contract(survey)
     # the neighbour's missing wall needs no closing: the mesh is rasterised, not sliced
@@ -243,3 +247,18 @@ def test_closed_courtyard_is_entered_over_the_roof_and_flown_safely() -> None:
         assert result.ok, result.violations
         highs = [i.z_m for i in f.items if set(f.mission_ids) & {m.id for m in inner}]
         assert not highs or max(highs) <= 13.0 + 1e-6
+
+
+def test_courtyard_too_narrow_for_the_offset_is_photographed_from_inside_and_every_flight_is_safe() -> None:
+    # 12 x 8 m courtyard, distance 7 m: the paper's offset path cannot fit; it used to be skipped
+    ring = box(-14, -12, 14, 12).difference(box(-6, -4, 6, 4))
+    scene = make_scene([(ring, 0.0, 12.0)], distance_m=7.0, min_clearance_m=2.0, gps_error_m=1.0)
+    survey = plan_survey(scene)
+    check = evaluate_survey(survey, scene)
+    assert check.centres is not None
+    inside = shapely.contains_xy(box(-6.5, -4.5, 6.5, 4.5), check.centres[:, 0], check.centres[:, 1])
+    assert inside.sum() >= 100  # the courtyard's walls are observable from the space inside it
+    seen = check.areas[inside & (check.views >= scene.plan.k)].sum() / check.areas[inside].sum()
+    assert seen >= 0.9
+    for flight in split_survey(survey):
+        assert check_flight(flight, survey).ok
