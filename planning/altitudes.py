@@ -29,6 +29,7 @@ __all__ = [
     "layer_floor_m",
     "plan_layers",
     "climb_layer",
+    "over_roof_layer",
     "terrain_layers",
 ]
 
@@ -276,7 +277,10 @@ def climb_layer(scene: Scene, layer: Layer, steps: int, depth_m: float | None = 
     """
     plan = scene.plan
     step = max(
-        2.0 * plan.distance_m * math.tan(math.radians(scene.camera.vfov_deg) / 2.0) * (1.0 - plan.vertical_overlap),
+        2.0
+        * plan.distance_m
+        * math.tan(math.radians(scene.camera.vfov_deg) / 2.0)
+        * (1.0 - plan.vertical_overlap),
         0.25,
     )
     alt = math.ceil((layer.altitude_m + 0.5 * steps * step) / TERRAIN_STEP_M) * TERRAIN_STEP_M
@@ -287,4 +291,44 @@ def climb_layer(scene: Scene, layer: Layer, steps: int, depth_m: float | None = 
     depth = max(depth_m, plan.min_clearance_m + plan.gps_error_m)
     pitch = _pitch_towards(alt, 0.5 * (layer.resp_lo_m + layer.resp_hi_m), depth)
     slice_z = float(np.clip(alt, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
-    return Layer(float(alt), slice_z, layer.band_lo_m, layer.band_hi_m, pitch, layer.resp_lo_m, layer.resp_hi_m, "climb layer")
+    return Layer(
+        float(alt),
+        slice_z,
+        layer.band_lo_m,
+        layer.band_hi_m,
+        pitch,
+        layer.resp_lo_m,
+        layer.resp_hi_m,
+        "climb layer",
+    )
+
+
+OVER_ROOF_INCIDENCE_DEG = 50.0  # an over-roof layer aims at its rows from where it sees them this far
+# off their normal: steep enough to stand over a narrow courtyard, within the incidence limit
+
+
+def over_roof_layer(scene: Scene, layer: Layer, roof_m: float) -> Layer | None:
+    """The rows of ``layer`` photographed from just over the roof ``roof_m`` round them, the gimbal
+    pitched down at them; None above the altitude limit.
+
+    A courtyard whose free space at the layer's height a tree fills, or that no camera can stand in
+    at all, is still open to the sky: a pilot photographs its walls from above the roof, looking
+    down into it. The layer flies at the roof plus the vertical clearance, over the courtyard.
+    """
+    alt = roof_m + vertical_clearance_m(scene)
+    if alt > scene.drone.max_altitude_m:
+        return None
+    middle = 0.5 * (layer.resp_lo_m + layer.resp_hi_m)
+    depth = max((alt - middle) / math.tan(math.radians(OVER_ROOF_INCIDENCE_DEG)), scene.plan.min_clearance_m)
+    pitch = _pitch_towards(alt, middle, depth)
+    slice_z = float(np.clip(middle, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
+    return Layer(
+        alt,
+        slice_z,
+        layer.band_lo_m,
+        layer.band_hi_m,
+        pitch,
+        layer.resp_lo_m,
+        layer.resp_hi_m,
+        "over-roof layer",
+    )

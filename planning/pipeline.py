@@ -27,6 +27,7 @@ from planning.altitudes import (
     band_layers,
     climb_layer,
     height_bands,
+    over_roof_layer,
     terrain_layers,
     vertical_clearance_m,
 )
@@ -65,6 +66,8 @@ GAP_DEPTH_QUANTILE = 0.1  # gap layers are spaced for the walls seen from this c
 GAP_VERTICAL_OVERLAP = 0.2  # gap layers: every row is still seen K times, so less layer overlap is needed
 CLIMB_STEPS = 4  # walls a terrain layer leaves short of K views get up to this many higher layers
 FOCUS_TOLERANCE_M = 0.3  # a climb layer's patches: those this close to the short ones of the layer below
+DECLARED_CELL_M = 0.5  # the declared obstacles' tops are rastered at this for a layer looking down
+ROOF_RIM_M = 1.0  # the roof round a courtyard: the levels this close to its walls
 FOCUS_REACH_M = 6.0  # a climb layer's raster reaches this much farther than distance_m round its walls
 NEAR_WALL_FACTOR = 0.9  # patches short of K views this close (x d) to the path get extra gap layers  # waypoint + gimbal + capture: what one photo costs of the item limit
 
@@ -219,10 +222,12 @@ def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.n
     down = _rows_down(ctx, patches)
     heights = _height_occluder(ctx, patches, down)
     occluders = ctx.omap.obstacles if heights is None else ctx.omap.declared_obstacles
+    # a layer looking down on all its rows stands over roofs: the building occludes by its height
+    walls = shapely.Polygon() if heights is not None and _looks_down(layer) else ctx.walls
     return visibility_matrix(
         cands,
         patches,
-        shapely.union_all([ctx.walls, occluders]),
+        shapely.union_all([walls, occluders]),
         hfov_deg=ctx.scene.camera.hfov_deg,
         model=plan.visibility_model,
         max_range_m=plan.range_m,
@@ -240,15 +245,52 @@ def _height_occluder(ctx: _LayerContext, patches: Patches, down: float | FloatAr
     the target's own cells (its smeared walls) left out, its walls occlude in plan view."""
     model = ctx.scene.site_model
     surface = model.surface
+    layer = ctx.layer
     if surface is None:
-        return None
+        if not _looks_down(layer) or not len(patches):
+            return None
+        return _declared_heights(ctx, patches, down)
     xs, ys = surface.centres()
     z = np.where(shapely.contains_xy(model.target_zone, xs, ys), -np.inf, surface.z)
     z = np.where(np.isfinite(z), z, -np.inf)
-    layer = ctx.layer
+    if _looks_down(layer):
+        z = _with_target_tops(ctx, xs, ys, z)
     lo = layer.altitude_m - np.broadcast_to(np.asarray(down, float), (len(patches),))
     rows = np.column_stack([lo, np.full(len(patches), layer.resp_hi_m)])
     return HeightOccluder(surface.x0, surface.y0, surface.res, z, layer.altitude_m, rows)
+
+
+def _looks_down(layer: Layer) -> bool:
+    """The layer flies above every row it answers for (an over-roof layer)."""
+    return layer.resp_hi_m < layer.altitude_m and layer.note == "over-roof layer"
+
+
+def _with_target_tops(ctx: _LayerContext, xs: FloatArray, ys: FloatArray, z: FloatArray) -> FloatArray:
+    """``z`` raised to the target's level tops: seen from over the roof, a wing hides the courtyard
+    wall behind it by its height, not by its outline."""
+    for level in ctx.scene.levels:
+        z = np.where(shapely.contains_xy(level.footprint, xs, ys), np.maximum(z, level.height_m), z)
+    return z
+
+
+def _declared_heights(ctx: _LayerContext, patches: Patches, down: float | FloatArray) -> HeightOccluder:
+    """The declared obstacles' tops as a 2.5-D occluder, for a layer that looks down on all its
+    rows (over a roof into a courtyard) on a site without a mesh: a tree below the camera hides
+    what lies behind it from above too, which the obstacles standing at the altitude do not say."""
+    plan, model, layer = ctx.scene.plan, ctx.scene.site_model, ctx.layer
+    x0, y0 = patches.centres.min(axis=0) - plan.range_m
+    x1, y1 = patches.centres.max(axis=0) + plan.range_m
+    xs = np.arange(x0, x1 + DECLARED_CELL_M, DECLARED_CELL_M)
+    ys = np.arange(y0, y1 + DECLARED_CELL_M, DECLARED_CELL_M)
+    gx, gy = np.meshgrid(xs, ys)
+    z = np.full(gx.shape, -np.inf)
+    for solid in model.solids:
+        if solid.declared and not solid.target:
+            z = np.where(shapely.contains_xy(solid.footprint, gx, gy), np.maximum(z, solid.top_m), z)
+    z = _with_target_tops(ctx, gx, gy, z)
+    lo = layer.altitude_m - np.broadcast_to(np.asarray(down, float), (len(patches),))
+    rows = np.column_stack([lo, np.full(len(patches), layer.resp_hi_m)])
+    return HeightOccluder(float(xs[0]), float(ys[0]), DECLARED_CELL_M, z, layer.altitude_m, rows)
 
 
 def _select(ctx: _LayerContext, cands: Candidates, vis: np.ndarray, path_length_m: float) -> Selection:
@@ -843,6 +885,77 @@ def _climb(
     return out, notes
 
 
+def _courtyard_short(
+    scene: Scene, layer: Layer, got: list[tuple[MissionResult, WallPlan]]
+) -> list[tuple[Patches, float]]:
+    """Per courtyard at ``layer``: its wall patches that the layer's missions leave short of K views
+    (all of them where its mission was skipped: no free space in front), and the top of the roof
+    round it."""
+    plan = scene.plan
+    walls = building_at(scene, layer.slice_z_m)
+    if walls.is_empty:
+        return []
+    loops, _ = offset_loops(walls, plan.distance_m, vertical_clearance_m(scene))
+    seen: dict[tuple[int, int], int] = {}
+    for _, wp in got:
+        chosen = [it.candidate for it in wp.legs.items if it.photo]
+        counts = wp.visibility[np.asarray(chosen, dtype=np.int64)].sum(axis=0) if chosen else None
+        for i, c in enumerate(wp.patches.centres):
+            key = (round(float(c[0]) * 100), round(float(c[1]) * 100))
+            seen[key] = seen.get(key, 0) + (int(counts[i]) if counts is not None else 0)
+    out: list[tuple[Patches, float]] = []
+    for loop in (lp for lp in loops if lp.courtyard):
+        patches = wall_patches(loop.targets, plan.patch_size_m)
+        if scene.site_model.has_terrain and len(patches):
+            ground = scene.site_model.ground_at(patches.centres + GROUND_PROBE_M * patches.normals)
+            keep = ground < layer.resp_hi_m - GROUND_ROW_M
+            patches = Patches(patches.centres[keep], patches.normals[keep], patches.widths[keep])
+        short = np.array(
+            [
+                seen.get((round(float(c[0]) * 100), round(float(c[1]) * 100)), 0) < plan.k
+                for c in patches.centres
+            ],
+            dtype=bool,
+        )
+        if not short.any():
+            continue
+        court = shapely.Polygon(loop.targets[0]).buffer(ROOF_RIM_M)
+        roof = max(
+            (lv.height_m for lv in scene.levels if lv.footprint.intersects(court)),
+            default=scene.building_top_m,
+        )
+        out.append((Patches(patches.centres[short], patches.normals[short], patches.widths[short]), roof))
+    return out
+
+
+def _over_roof(
+    scene: Scene, layer: Layer, got: list[tuple[MissionResult, WallPlan]], takeoff: FloatArray
+) -> tuple[list[tuple[float, int, MissionResult, WallPlan]], list[str]]:
+    """Over-roof layers (``planning.altitudes.over_roof_layer``) for the courtyard walls ``layer``
+    leaves short: each flies only those walls, from the free space over the courtyard."""
+    out: list[tuple[float, int, MissionResult, WallPlan]] = []
+    notes: list[str] = []
+    for short, roof in _courtyard_short(scene, layer, got):
+        high = over_roof_layer(scene, layer, roof)
+        if high is None:
+            notes.append(
+                f"layer at {layer.altitude_m:.1f} m: courtyard walls short of K views; above the roof is over the altitude limit"
+            )
+            continue
+        focus = shapely.MultiPoint(short.centres)
+        found, layer_notes, _ = _plan_layer(scene, 0, high, takeoff, focus=focus)
+        out += [(high.altitude_m, i, res, wp) for i, (res, wp) in enumerate(found)]
+        notes += layer_notes
+        left = _short_patches(found, scene.plan.k) if found else short
+        n_left = 0 if left is None else len(left)
+        notes.append(
+            f"layer at {layer.altitude_m:.1f} m: {len(short)} courtyard wall patch(es) short of K views get an "
+            f"over-roof layer at {high.altitude_m:.1f} m looking down ({high.gimbal_pitch_deg:.0f} deg, "
+            f"{len(found)} mission(s), {len(short) - n_left} served)"
+        )
+    return out, notes
+
+
 def _with_photos(
     planned: list[tuple[float, int, MissionResult, WallPlan]],
 ) -> tuple[list[tuple[float, int, MissionResult, WallPlan]], int]:
@@ -892,6 +1005,9 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
             planned += [(layer.altitude_m, i, res, wp) for i, (res, wp) in enumerate(got)]
             notes += [n for n in layer_notes if n not in notes]
             closest = min(closest, near)
+            over, over_notes = _over_roof(scene, layer, got, takeoff)
+            planned += over
+            notes += [n for n in over_notes if n not in notes]
             bar.update(1)
         for layer, window in terrain_layers(scene, *band, first_layers[band]):
             got, layer_notes, near = _plan_layer(scene, 0, layer, takeoff, ground_window_m=window)

@@ -262,3 +262,23 @@ def test_courtyard_too_narrow_for_the_offset_is_photographed_from_inside_and_eve
     assert seen >= 0.9
     for flight in split_survey(survey):
         assert check_flight(flight, survey).ok
+
+
+def test_courtyard_filled_by_a_tree_is_photographed_from_over_the_roof_and_every_flight_is_safe() -> None:
+    # no camera stands in the 12 x 8 m courtyard beside the 10 m crown at any wall layer; a pilot
+    # looks down into it from above the roof (the 3-D check counts the crown as an occluder)
+    ring = box(-14, -12, 14, 12).difference(box(-6, -4, 6, 4))
+    crown = shapely.Point(0.5, 0.0).buffer(2.5)
+    scene = make_scene(
+        [(ring, 0.0, 12.0)], [(crown, 0.0, 10.0)], distance_m=7.0, min_clearance_m=2.0, gps_error_m=1.0
+    )
+    survey = plan_survey(scene)
+    above = [m for m in survey.missions if m.kind is MissionKind.WALL and m.altitude_m > 12.0]
+    assert above and all(m.altitude_m >= 12.0 + scene.plan.min_clearance_m for m in above)
+    check = evaluate_survey(survey, scene)
+    assert check.centres is not None
+    inside = shapely.contains_xy(box(-6.5, -4.5, 6.5, 4.5), check.centres[:, 0], check.centres[:, 1])
+    seen = check.areas[inside & (check.views >= scene.plan.k)].sum() / check.areas[inside].sum()
+    assert seen >= 0.85
+    for flight in split_survey(survey):
+        assert check_flight(flight, survey).ok
