@@ -290,17 +290,14 @@ def climb_layer(scene: Scene, layer: Layer, steps: int, depth_m: float | None = 
         depth_m = CLIMB_DEPTH_FACTOR * plan.distance_m
     depth = max(depth_m, plan.min_clearance_m + plan.gps_error_m)
     pitch = _pitch_towards(alt, 0.5 * (layer.resp_lo_m + layer.resp_hi_m), depth)
-    slice_z = float(np.clip(alt, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
-    return Layer(
-        float(alt),
-        slice_z,
-        layer.band_lo_m,
-        layer.band_hi_m,
-        pitch,
-        layer.resp_lo_m,
-        layer.resp_hi_m,
-        "climb layer",
-    )
+    return _looking_down(layer, float(alt), alt, pitch, "climb layer")
+
+
+def _looking_down(layer: Layer, alt: float, slice_at: float, pitch: float, note: str) -> Layer:
+    """``layer``'s rows flown at ``alt`` with the gimbal at ``pitch``, its walls sliced at
+    ``slice_at`` (kept inside its band)."""
+    slice_z = float(np.clip(slice_at, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
+    return dataclasses.replace(layer, altitude_m=alt, slice_z_m=slice_z, gimbal_pitch_deg=pitch, note=note)
 
 
 OVER_ROOF_INCIDENCE_DEG = 50.0  # an over-roof layer aims at its rows from where it sees them this far
@@ -321,14 +318,4 @@ def over_roof_layer(scene: Scene, layer: Layer, roof_m: float) -> Layer | None:
     middle = 0.5 * (layer.resp_lo_m + layer.resp_hi_m)
     depth = max((alt - middle) / math.tan(math.radians(OVER_ROOF_INCIDENCE_DEG)), scene.plan.min_clearance_m)
     pitch = _pitch_towards(alt, middle, depth)
-    slice_z = float(np.clip(middle, layer.band_lo_m + 0.05, layer.band_hi_m - 0.05))
-    return Layer(
-        alt,
-        slice_z,
-        layer.band_lo_m,
-        layer.band_hi_m,
-        pitch,
-        layer.resp_lo_m,
-        layer.resp_hi_m,
-        "over-roof layer",
-    )
+    return _looking_down(layer, alt, middle, pitch, "over-roof layer")
