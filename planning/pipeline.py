@@ -222,8 +222,10 @@ def _visibility(ctx: _LayerContext, cands: Candidates, patches: Patches) -> np.n
     down = _rows_down(ctx, patches)
     heights = _height_occluder(ctx, patches, down)
     occluders = ctx.omap.obstacles if heights is None else ctx.omap.declared_obstacles
-    # a layer looking down on all its rows stands over roofs: the building occludes by its height
-    walls = shapely.Polygon() if heights is not None and _looks_down(layer) else ctx.walls
+    # a layer looking down on all its rows stands over roofs: the building's levels occlude by
+    # their height (a target given as a mesh only keeps its outline: conservative)
+    by_height = heights is not None and _looks_down(layer) and bool(ctx.scene.levels)
+    walls = shapely.Polygon() if by_height else ctx.walls
     return visibility_matrix(
         cands,
         patches,
@@ -939,7 +941,8 @@ def _over_roof(
         high = over_roof_layer(scene, layer, roof)
         if high is None:
             notes.append(
-                f"layer at {layer.altitude_m:.1f} m: courtyard walls short of K views; above the roof is over the altitude limit"
+                f"layer at {layer.altitude_m:.1f} m: courtyard walls short of K views; "
+                "above the roof is over the altitude limit"
             )
             continue
         focus = shapely.MultiPoint(short.centres)
