@@ -78,13 +78,18 @@ class RunningSimulator:
         return dict(answer["state"])
 
     def truth(self) -> list[dict[str, Any]]:
-        """Every truth-log record written so far."""
+        """Every truth-log record written so far.
+
+        The simulator appends to the log while a test reads it: a last line without its newline
+        is still being written, and is left for the next read.
+        """
         import json
 
         if not self.truth_log.exists():
             return []
-        lines = self.truth_log.read_text(encoding="utf-8").splitlines()
-        return [json.loads(line) for line in lines if line.strip()]
+        text = self.truth_log.read_text(encoding="utf-8")
+        complete = text[: text.rfind("\n") + 1]
+        return [json.loads(line) for line in complete.splitlines() if line.strip()]
 
 
 def _flags(options: dict[str, Any]) -> list[str]:
