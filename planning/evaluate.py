@@ -101,7 +101,9 @@ class Evaluation:
         return float(self.areas[self.views >= k].sum() / max(self.areas.sum(), 1e-9))
 
 
-def _level_patches(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _level_patches(
+    scene: Scene, solids: Sequence[tuple[shapely.Geometry, float, float]] | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     centres, normals, areas = [], [], []
     for level in scene.levels:
         for poly in as_polygons(level.footprint):
@@ -128,7 +130,7 @@ def _level_patches(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
     probe = c + INTERNAL_PROBE_M * n
     inside = np.zeros(len(c), bool)
     # internal walls, party walls against a neighbour, wall below the ground of a slope
-    for footprint, lo, hi in _solids(scene):
+    for footprint, lo, hi in solids if solids is not None else _solids(scene):
         in_z = (probe[:, 2] >= lo) & (probe[:, 2] <= hi)
         inside |= in_z & shapely.contains_xy(footprint, probe[:, 0], probe[:, 1])
     return c[~inside], n[~inside], a[~inside]
@@ -182,20 +184,27 @@ def _mesh_patches(mesh: trimesh.Trimesh, seed: int) -> tuple[FloatArray, FloatAr
     return np.asarray(pts), np.asarray(sub.face_normals[face]), np.full(count, sub.area / count)
 
 
-def wall_patches_3d(scene: Scene) -> tuple[FloatArray, FloatArray, FloatArray]:
+def wall_patches_3d(
+    scene: Scene, solids: Sequence[tuple[shapely.Geometry, float, float]] | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Centres (N, 3), outward normals (N, 3) and areas (N,) of the exterior wall patches."""
     if scene.levels:
-        return _level_patches(scene)
+        return _level_patches(scene, solids)
     assert scene.building_mesh is not None
     return _mesh_patches(scene.building_mesh, scene.plan.seed)
 
 
-def observable(scene: Scene, centres: FloatArray, normals: FloatArray) -> npt.NDArray[np.bool_]:
+def observable(
+    scene: Scene,
+    centres: FloatArray,
+    normals: FloatArray,
+    solids: Sequence[tuple[shapely.Geometry, float, float]] | None = None,
+) -> npt.NDArray[np.bool_]:
     """Patches with flyable space in front: some point at min clearance + GPS error, or at d,
     within 60 degrees of the normal, in plain sight of the patch, keeps min clearance from every
     solid at its height. Walls deep in a light well, a notch between parts or a slot fail it."""
     plan = scene.plan
-    solids = _solids(scene)
+    solids = solids if solids is not None else _solids(scene)
     ok = np.zeros(len(centres), bool)
     rows_z = np.round(centres[:, 2], 2)
     turns = [
@@ -259,12 +268,14 @@ def _extrude(geom: shapely.Geometry, lo: float, hi: float) -> list[tuple[FloatAr
     return [_prism(poly, lo, hi) for poly in as_polygons(geom)]
 
 
-def scene_mesh(scene: Scene) -> trimesh.Trimesh:
+def scene_mesh(
+    scene: Scene, solids: Sequence[tuple[shapely.Geometry, float, float]] | None = None
+) -> trimesh.Trimesh:
     """The target and every solid of the site model (``_solids``) as one triangle soup for ray casting."""
     parts: list[tuple[FloatArray, np.ndarray]] = []
     if scene.building_mesh is not None and not scene.levels:
         parts.append((np.asarray(scene.building_mesh.vertices, float), np.asarray(scene.building_mesh.faces)))
-    for footprint, lo, hi in _solids(scene):
+    for footprint, lo, hi in solids if solids is not None else _solids(scene):
         parts += _extrude(footprint, lo, hi)
     if not parts:
         return trimesh.Trimesh()
@@ -291,10 +302,11 @@ class CheckScene:
 
 def check_scene(scene: Scene, *, mesh: trimesh.Trimesh | None = None) -> CheckScene:
     """The shared part of every check of ``scene`` (the mesh is built unless given)."""
-    centres, normals, areas = wall_patches_3d(scene)
-    seeable = observable(scene, centres, normals)
+    solids = _solids(scene)  # clipped and cut once: the patches, the observable test and the mesh share them
+    centres, normals, areas = wall_patches_3d(scene, solids)
+    seeable = observable(scene, centres, normals, solids)
     return CheckScene(
-        mesh if mesh is not None else scene_mesh(scene),
+        mesh if mesh is not None else scene_mesh(scene, solids),
         centres[seeable],
         normals[seeable],
         areas[seeable],
