@@ -29,6 +29,7 @@ sets the gimbal neutral in HOLD, so the remainder re-sends CONFIGURE and PITCHYA
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -39,6 +40,7 @@ from pathlib import PurePosixPath
 from typing import Literal
 
 from executor.abort import gimbal_state_before, remainder_items, safe_home_items
+from executor.altitude import align_home_altitude, planned_amsl_m
 from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo, photo_slots
 from executor.control import Hub
 from executor.geotags import (
@@ -53,6 +55,7 @@ from executor.journal import Journal
 from executor.link import Capture, Link, PxMode, Reached, Snapshot
 from executor.mavsdk_log import EXPECTED_REFUSALS
 from executor.messages import Progress
+from executor.precision import CaptureGate, PoseTolerance, gated_holds, planned_holds
 from executor.preflight import check_vehicle_limits, read_vehicle_limits, run_preflight
 from executor.timing import leg_time_s, remaining_time_s
 from executor.upload import upload_verified
@@ -86,6 +89,8 @@ class Phase(StrEnum):
     FAILED = "failed"
 
 
+SET_MISSION_CURRENT = 224  # MAV_CMD_DO_SET_MISSION_CURRENT
+POSITION_RATE_HZ = 20.0
 # A vehicle this close to a waypoint (acceptance radius plus GNSS drift) is holding at it.
 _SAME_POSE_M = 4.0
 # MISSION_CURRENT.mission_state of a running and of a finished mission.
@@ -181,6 +186,11 @@ class FlightOptions:
     takeoff_timeout_s: float = 30.0  # started, but not in the air after this: start again
     stall_growth_m: float = 5.0  # the target this much further away than it came closest: stalled
     stall_min_s: float = 30.0  # no item progress for this long (or twice the leg's time): stalled
+    # Photos where planned (executor.precision): shoot when the vehicle is at the pose.
+    precise_capture: bool = True
+    pose: PoseTolerance = PoseTolerance()
+    # Home altitude set to the plan's take-off AMSL when they disagree by at most this (executor.altitude).
+    max_home_offset_m: float = 5.0
 
 
 @dataclass
@@ -223,8 +233,10 @@ class FlightRunner:
         flights_total: int | None = None,
     ) -> None:
         self.link, self.journal, self.hub, self.survey, self.flight = link, journal, hub, survey, flight
-        self.raw = raw
         self.options = options or FlightOptions()
+        # The planned holds (a mission read back after a restart carries the long uploaded ones).
+        self.raw = planned_holds(raw, self.options.pose.settle_max_s, survey.drone.photo_hold_s)
+        self._gate = CaptureGate(self.options.pose)
         self.number = number
         self.attach_phase = attach_phase
         self.photos_total = photos_total if photos_total is not None else len(survey.photo_ids)
@@ -244,7 +256,7 @@ class FlightRunner:
         self._last_progress = 0.0
         self._flight_photo_ids = set(flight.photo_ids)
         self.captured_this_flight = 0
-        self._slots: list[PhotoSlot] = photo_slots(raw)
+        self._slots: list[PhotoSlot] = photo_slots(self.raw)
         # The whole flight as first uploaded, and how far along it the vehicle got (as an index into
         # flight.items): the safe way home retraces it across every remainder uploaded since.
         drone = survey.drone
@@ -450,6 +462,7 @@ class FlightRunner:
         if self.phase is Phase.SURVEYING:
             await self._check_takeoff()
             self._check_stall()
+            await self._shoot_at_pose()
             await self._retake_now()
         if self.phase is Phase.RETURNING:
             await self._tick_returning()
@@ -511,6 +524,28 @@ class FlightRunner:
         leg = leg_time_s(previous, item, self.survey)
         return self._stall.update(now=time.monotonic(), target_seq=seq, distance_m=distance, leg_time_s=leg)
 
+    async def _shoot_at_pose(self) -> None:
+        """The vehicle holds at a photo's waypoint inside the pose tolerance: photograph now
+        (MISSION_SET_CURRENT to its capture item) rather than when PX4's hold ends."""
+        if not self.options.precise_capture or self._stalled is not None:
+            return
+        snap = self.link.snapshot
+        if not (self._ours(snap) and snap.mission_current_t > self._track.uploaded_t):
+            return
+        headings = {s.waypoint_seq: self.raw[s.waypoint_seq].param4 for s in self._slots}
+        slot = self._gate.due(snap, self._slots, headings)
+        if slot is None:
+            return
+        # MAV_CMD_DO_SET_MISSION_CURRENT (acknowledged; MISSION_SET_CURRENT is not, and MAVSDK's
+        # wait for a MISSION_CURRENT naming the capture item never ends: PX4 is past it at once).
+        try:
+            result = await self.link.send_command_long(SET_MISSION_CURRENT, [float(slot.capture_seq)], timeout_s=3.0)
+        except FlightError as exc:  # PX4 shoots when the hold ends: nothing lost
+            result = -1
+            log.warning("%s", exc.message)
+        if result != 0:
+            log.warning("shoot at the pose of %s refused (%s): the photo is taken when the hold ends", slot.photo_id, result)
+
     def _check_stall(self) -> None:
         snap = self.link.snapshot
         if self._stalled is not None:
@@ -560,18 +595,51 @@ class FlightRunner:
             self.link.vehicle_limits = await read_vehicle_limits(self.link)
         for warning in check_vehicle_limits(self.survey, self.raw, self.link.vehicle_limits):
             self.hub.event("warning", warning)
+        await align_home_altitude(
+            self.link, self.survey, self.journal, self.hub, max_offset_m=self.options.max_home_offset_m
+        )
+        if self.options.precise_capture:
+            await self._tighten_heading()
+            await self._fast_position()
         self.journal.record_event("preflight_ok", report.__dict__)
         self._gate_done = True
 
+    async def _fast_position(self) -> None:
+        """The shutter is judged on position and velocity: ask for them at 20 Hz (PX4's onboard link
+        sends 50 Hz anyway; a slower stream only makes the judgement older). Best effort."""
+        for what, call in (
+            ("position rate", lambda: self.link.telemetry.set_rate_position(POSITION_RATE_HZ)),
+            ("velocity rate", lambda: self.link.telemetry.set_rate_velocity_ned(POSITION_RATE_HZ)),
+        ):
+            try:
+                await self.link.call(what, call, timeout_s=5.0)
+            except FlightError as exc:
+                log.info("%s (kept the default rate)", exc.message)
+
+    async def _tighten_heading(self) -> None:
+        """PX4 keeps the heading where it accepted it at a waypoint (within MIS_YAW_ERR, 12 deg by
+        default), so the photo's heading is only as good as that parameter: lower it to the pose
+        tolerance (recorded in the journal, so an operator can put it back)."""
+        limits = getattr(self.link, "vehicle_limits", None)
+        current = getattr(limits, "yaw_error_deg", None)
+        wanted = self.options.pose.heading_deg
+        if current is not None and float(current) <= wanted:
+            return
+        await self.link.call("set MIS_YAW_ERR", lambda: self.link.param.set_param_float("MIS_YAW_ERR", wanted))
+        self.journal.record_event("param_set", {"name": "MIS_YAW_ERR", "value": wanted, "was": current})
+        if limits is not None:
+            self.link.vehicle_limits = dataclasses.replace(limits, yaw_error_deg=wanted)
+
     async def _upload(self, items: list[RawItem], what: str) -> None:
-        dumped = [it.model_dump() for it in items]
+        wire = gated_holds(items, self.options.pose.settle_max_s) if self.options.precise_capture else items
+        dumped = [it.model_dump() for it in wire]
         if self.number is None:
             self.number = self.journal.start_flight(
                 self.flight.photo_ids, dumped, self.flight.model_dump_json()
             )
         else:
             self.journal.add_upload(self.number, dumped)
-        seconds = await upload_verified(self.link, items)
+        seconds = await upload_verified(self.link, wire)
         self._drain_events()  # captures that came in meanwhile belong to the old upload's photos
         self.raw = items
         self._slots = photo_slots(items)
@@ -579,6 +647,7 @@ class FlightRunner:
         first = self._slots[0].photo_id if resumed and self._slots else None
         self._track = _Track(uploaded_t=time.monotonic(), double_ok=first)
         self._stall.reset()
+        self._gate.reset()
         self.link.drain()
         self.journal.record_event(
             "uploaded",
@@ -1101,7 +1170,9 @@ class FlightRunner:
             if planned_heading is None
             else (planned_heading + ((gimbal.param2 or 0.0) if gimbal else 0.0))
         )
-        h_err, v_err = planned_error((lat, lon, rel), (wp.x, wp.y, wp.z))
+        planned_amsl = planned_amsl_m(self.survey, wp.z)
+        h_err, _ = planned_error((lat, lon, rel), (wp.x, wp.y, wp.z))
+        v_err = amsl - planned_amsl
         e_head = (
             angle_diff_deg(cam_yaw, planned_cam_yaw)
             if planned_cam_yaw is not None and math.isfinite(cam_yaw)
@@ -1114,12 +1185,15 @@ class FlightRunner:
         time_us = float(f["time_utc_us"] or 0.0)
         utc = datetime.fromtimestamp(time_us / 1e6 if time_us > 0 else time.time(), UTC)
         number = self.journal.next_image_number()
+        index = cap.fields.get("image_index")
+        index = int(index) if isinstance(index, int | float) and index >= 0 else None
         url = f["file_url"]
-        name = PurePosixPath(str(url)).name if url else f"IMG_{number:04d}.JPG"
+        name = PurePosixPath(str(url)).name if url else camera_file_name(index, number)
         tag = Geotag(
             photo_id=photo_id,
             image_number=number,
             file_name=name,
+            image_index=index,
             named_by_camera=bool(url),
             flight=self.number or 0,
             utc=utc.isoformat(timespec="milliseconds").replace("+00:00", "Z"),
@@ -1136,10 +1210,12 @@ class FlightRunner:
             planned_latitude_deg=wp.x,
             planned_longitude_deg=wp.y,
             planned_relative_altitude_m=wp.z,
+            planned_altitude_amsl_m=planned_amsl,
             planned_heading_deg=planned_heading,
             planned_gimbal_pitch_deg=planned_pitch,
             error_horizontal_m=h_err,
             error_vertical_m=v_err,
+            error_3d_m=math.hypot(h_err, v_err),
             error_heading_deg=e_head,
             error_gimbal_pitch_deg=e_pitch,
             x_m=x,
@@ -1194,6 +1270,13 @@ class FlightRunner:
                 eta_s=round(rest, 1),
             ),
         )
+
+
+def camera_file_name(index: int | None, number: int) -> str:
+    """The file a camera without file names writes for image ``index`` (0-based): its own
+    numbering, ``IMG_<index + 1:04d>.JPG``, so files and poses stay tied after any resume; the
+    journal's running number only when the camera gave no index."""
+    return f"IMG_{(index if index is not None else number - 1) + 1:04d}.JPG"
 
 
 GIMBAL_LOCK_PITCH_DEG = 85.0  # |pitch| beyond which a quaternion's yaw is not usable

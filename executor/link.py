@@ -108,6 +108,9 @@ class Snapshot:
     absolute_altitude_m: float = math.nan
     relative_altitude_m: float = math.nan
     heading_deg: float = math.nan
+    ground_speed_m_s: float = math.nan  # horizontal
+    climb_rate_m_s: float = math.nan
+    position_t: float = 0.0  # when the last global position arrived (monotonic)
     battery_remaining: float = math.nan
     gimbal_pitch_deg: float = math.nan
     gimbal_yaw_deg: float = math.nan
@@ -251,6 +254,9 @@ class Link:
             "executor.link.position": lambda: self._follow(
                 self.telemetry.subscribe_position, self._on_position
             ),
+            "executor.link.velocity": lambda: self._follow(
+                self.telemetry.subscribe_velocity_ned, self._on_velocity
+            ),
             "executor.link.heading": lambda: self._follow(self.telemetry.subscribe_heading, self._on_heading),
             "executor.link.battery": lambda: self._follow(self.telemetry.subscribe_battery, self._on_battery),
             "executor.link.in_air": lambda: self._follow(self.telemetry.subscribe_in_air, self._on_in_air),
@@ -366,6 +372,13 @@ class Link:
             longitude_deg=p.longitude_deg,
             absolute_altitude_m=p.absolute_altitude_m,
             relative_altitude_m=p.relative_altitude_m,
+            position_t=time.monotonic(),
+        )
+
+    def _on_velocity(self, v: Any) -> None:
+        self._update(
+            ground_speed_m_s=math.hypot(float(v.north_m_s), float(v.east_m_s)),
+            climb_rate_m_s=-float(v.down_m_s),
         )
 
     def _on_heading(self, h: Any) -> None:
@@ -450,6 +463,39 @@ class Link:
         ack = await self.call(
             f"command {command}", lambda: self.direct.send_command(message), timeout_s=timeout_s
         )
+        try:
+            return int(json.loads(ack.fields_json).get("result", -1))
+        except (ValueError, TypeError, AttributeError):
+            return -1
+
+    async def send_command_int(
+        self, command: int, params: list[float], lat_deg: float, lon_deg: float, alt_m: float, frame: int = 0
+    ) -> int:
+        """Send a COMMAND_INT (positions as degE7, no float32 rounding) and return its MAV_RESULT."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
+
+        fields: dict[str, Any] = {
+            "target_system": 1,
+            "target_component": 1,
+            "frame": frame,
+            "command": command,
+            "current": 0,
+            "autocontinue": 0,
+            "x": int(round(lat_deg * 1e7)),
+            "y": int(round(lon_deg * 1e7)),
+            "z": alt_m,
+        }
+        for i, value in enumerate((params + [0.0] * 4)[:4], start=1):
+            fields[f"param{i}"] = value
+        message = MavlinkMessage(
+            message_name="COMMAND_INT",
+            system_id=0,
+            component_id=0,
+            target_system_id=1,
+            target_component_id=1,
+            fields_json=json.dumps(fields),
+        )
+        ack = await self.call(f"command {command}", lambda: self.direct.send_command(message))
         try:
             return int(json.loads(ack.fields_json).get("result", -1))
         except (ValueError, TypeError, AttributeError):
