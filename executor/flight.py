@@ -29,6 +29,7 @@ sets the gimbal neutral in HOLD, so the remainder re-sends CONFIGURE and PITCHYA
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import logging
 import math
@@ -42,6 +43,7 @@ from typing import Literal
 from executor.abort import gimbal_state_before, remainder_items, safe_home_items
 from executor.altitude import align_home_altitude, planned_amsl_m
 from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo, photo_slots
+from executor.capture_accounting import GapTracker
 from executor.control import Hub
 from executor.geotags import (
     angle_diff_deg,
@@ -55,7 +57,7 @@ from executor.journal import Journal
 from executor.link import Capture, Link, PxMode, Reached, Snapshot
 from executor.mavsdk_log import EXPECTED_REFUSALS
 from executor.messages import Progress
-from executor.precision import CaptureGate, PoseTolerance, gated_holds, planned_holds
+from executor.precision import CaptureGate, PoseTolerance
 from executor.preflight import check_vehicle_limits, read_vehicle_limits, run_preflight
 from executor.timing import leg_time_s, remaining_time_s
 from executor.upload import upload_verified
@@ -89,6 +91,8 @@ class Phase(StrEnum):
     FAILED = "failed"
 
 
+RECOVER_WAIT_S = 3.0  # an image asked for by index and not sent within this is unrecovered
+UNEXPECTED_LIMIT = 3  # the same unexpected error this often in a row: PX4's RTL, give up the flight
 SET_MISSION_CURRENT = 224  # MAV_CMD_DO_SET_MISSION_CURRENT
 POSITION_RATE_HZ = 20.0
 # A vehicle this close to a waypoint (acceptance radius plus GNSS drift) is holding at it.
@@ -162,6 +166,7 @@ class FlightOptions:
     """Tunables of a flight, with units."""
 
     camera_miss: Literal["retake", "record"] = "retake"
+    on_failure: Literal["return", "hold"] = "return"  # an error in the air: safe way home, or hold
     # Wall photos: the larger of this and the vehicle's MIS_YAW_ERR plus yaw_margin_deg. PX4 starts
     # a waypoint's hold once the heading is within MIS_YAW_ERR and photographs after the hold
     # without turning further: that is what it guarantees, and a stricter check only retakes
@@ -234,8 +239,7 @@ class FlightRunner:
     ) -> None:
         self.link, self.journal, self.hub, self.survey, self.flight = link, journal, hub, survey, flight
         self.options = options or FlightOptions()
-        # The planned holds (a mission read back after a restart carries the long uploaded ones).
-        self.raw = planned_holds(raw, self.options.pose.settle_max_s, survey.drone.photo_hold_s)
+        self.raw = raw
         self._gate = CaptureGate(self.options.pose)
         self.number = number
         self.attach_phase = attach_phase
@@ -276,6 +280,9 @@ class FlightRunner:
         self._return_stalled = False
         self._was_in_air = attach_phase is not None  # at the last tick with the link up
         self._lost_in_air = False  # the link went down while the vehicle was flying
+        self._unexpected = 0  # unexpected errors in a row
+        self._gaps = GapTracker(last=self._last_capture_index())
+        self._to_request: list[int] = []
 
     # -- the loop ---------------------------------------------------------------------------
     async def run(self) -> str:
@@ -301,11 +308,35 @@ class FlightRunner:
         while self.phase is not Phase.LANDED:
             try:
                 await self._step()
+                self._unexpected = 0
             except FlightError as exc:
                 if not self._in_the_air():
                     raise
                 await self._fail_in_the_air(exc)
+            except Exception as exc:  # noqa: BLE001 - a bug must not leave the vehicle flying unwatched
+                await self._unexpected_error(exc)
         return self.outcome
+
+    async def _unexpected_error(self, exc: Exception) -> None:
+        """Any other exception: on the ground it is raised as a FlightError (one line, no
+        traceback on the console; the traceback goes to the log file); in the air the vehicle is
+        flown home or held (``on_failure``), said on the console, in the journal and over MQTT.
+        The same error again and again (a bug in the loop itself): PX4's own RTL, then give up the
+        flight, handed over loudly."""
+        what = f"{type(exc).__name__}: {exc}"
+        log.debug("unexpected error in flight %s", self.number, exc_info=exc)
+        if not self._in_the_air():
+            raise FlightError(f"flight {self.number}: unexpected error ({what})") from exc
+        self._unexpected += 1
+        if self._unexpected >= UNEXPECTED_LIMIT:
+            self.journal.record_event("failed_in_air", {"phase": self.phase.value, "error": what, "rtl": True})
+            with contextlib.suppress(FlightError):
+                await self.link.call("return to launch", self.link.action.return_to_launch)
+            raise FlightError(
+                f"flight {self.number}: unexpected error ({what}) {self._unexpected} times in a row: "
+                "the autopilot was told to return (RTL)"
+            ) from exc
+        await self._fail_in_the_air(FlightError(f"unexpected error ({what})"))
 
     async def _step(self) -> None:
         await self._tick()
@@ -320,11 +351,18 @@ class FlightRunner:
         return snap.in_air or (snap.armed and self._left_ground)
 
     async def _fail_in_the_air(self, exc: FlightError) -> None:
-        """Something failed with the vehicle flying: never leave it so; fly the safe way home."""
-        self.journal.record_event("failed_in_air", {"phase": self.phase.value, "error": exc.message})
-        self.hub.event(
-            "warning", f"flight {self.number}: {exc.message}; the vehicle is in the air: flying it home"
+        """Something failed with the vehicle flying: never leave it so; fly the safe way home (or,
+        with ``on_failure="hold"``, hold it there for the operator's resume or abort)."""
+        hold = self.options.on_failure == "hold" and self.phase is Phase.SURVEYING
+        self.journal.record_event(
+            "failed_in_air", {"phase": self.phase.value, "error": exc.message, "action": "hold" if hold else "return"}
         )
+        action = "holding it there (resume or abort)" if hold else "flying it home"
+        self.hub.event("failed_in_air", f"flight {self.number}: {exc.message}; the vehicle is in the air: {action}")
+        if hold:
+            self.outcome = "failed"
+            self._command = "pause"
+            return
         if self.phase is Phase.RETURNING:
             await asyncio.sleep(1.0)  # the return itself failed: try it again
             return
@@ -378,6 +416,7 @@ class FlightRunner:
         recovered: list[int] = []
         while index - last <= 200 and await self.link.request_capture(index):
             self._recovering.add(index)
+            self._gaps.asked[index] = time.monotonic() + RECOVER_WAIT_S
             recovered.append(index)
             index += 1
         if recovered:
@@ -452,6 +491,7 @@ class FlightRunner:
         elif self._was_in_air:
             self._lost_in_air = True
         self._note_mission_id(snap)
+        await self._account_for_gaps()
         if self.phase in _AIRBORNE or self.phase is Phase.STARTING:
             self._drain_events()
             self._check_watches(time.monotonic())
@@ -468,6 +508,31 @@ class FlightRunner:
             await self._tick_returning()
             await self._check_return_stall()
         self._maybe_progress()
+
+    def _last_capture_index(self) -> int:
+        try:
+            return int(self.journal.meta("last_capture_index"))
+        except (KeyError, ValueError):
+            return -1
+
+    async def _account_for_gaps(self) -> None:
+        """Ask for the images the camera numbered but the executor never saw (executor.capture_accounting);
+        record those the vehicle cannot send as unrecovered, with their index."""
+        while self._to_request and self.link.snapshot.link_alive():
+            index = self._to_request.pop(0)
+            self._recovering.add(index)
+            if await self.link.request_capture(index):
+                self._gaps.asked[index] = time.monotonic() + RECOVER_WAIT_S
+            else:
+                self._gaps.asked[index] = 0.0  # refused: unrecovered at once
+        for index in self._gaps.overdue(time.monotonic()):
+            self._recovering.discard(index)
+            self.journal.record_event("capture_unrecovered", {"index": index, "flight": self.number})
+            self.hub.event(
+                "capture_unrecovered",
+                f"flight {self.number}: camera image {index} was taken but the vehicle cannot send its record",
+                image_index=index,
+            )
 
     def _note_mission_id(self, snap: Snapshot) -> None:
         """PX4's id of the mission now stored, from the first MISSION_CURRENT after our upload."""
@@ -533,7 +598,15 @@ class FlightRunner:
         if not (self._ours(snap) and snap.mission_current_t > self._track.uploaded_t):
             return
         headings = {s.waypoint_seq: self.raw[s.waypoint_seq].param4 for s in self._slots}
-        slot = self._gate.due(snap, self._slots, headings)
+        # Only photos PX4 has not shot yet: a jump back to a capture item done would shoot again,
+        # wherever the vehicle is by then (MISSION_CURRENT may lag the hold's end).
+        done = self.journal.geotagged_ids()
+        open_slots = [
+            s
+            for s in self._slots
+            if s.capture_seq > self._track.last_reached and s.photo_id not in self._track.captured and s.photo_id not in done
+        ]
+        slot = self._gate.due(snap, open_slots, headings)
         if slot is None:
             return
         # MAV_CMD_DO_SET_MISSION_CURRENT (acknowledged; MISSION_SET_CURRENT is not, and MAVSDK's
@@ -610,6 +683,8 @@ class FlightRunner:
         for what, call in (
             ("position rate", lambda: self.link.telemetry.set_rate_position(POSITION_RATE_HZ)),
             ("velocity rate", lambda: self.link.telemetry.set_rate_velocity_ned(POSITION_RATE_HZ)),
+            # MISSION_CURRENT says which waypoint PX4 holds at: at 1 Hz it lags the hold's end
+            ("MISSION_CURRENT rate", lambda: self.link.send_command_long(511, [42.0, 1e6 / POSITION_RATE_HZ])),
         ):
             try:
                 await self.link.call(what, call, timeout_s=5.0)
@@ -631,15 +706,14 @@ class FlightRunner:
             self.link.vehicle_limits = dataclasses.replace(limits, yaw_error_deg=wanted)
 
     async def _upload(self, items: list[RawItem], what: str) -> None:
-        wire = gated_holds(items, self.options.pose.settle_max_s) if self.options.precise_capture else items
-        dumped = [it.model_dump() for it in wire]
+        dumped = [it.model_dump() for it in items]
         if self.number is None:
             self.number = self.journal.start_flight(
                 self.flight.photo_ids, dumped, self.flight.model_dump_json()
             )
         else:
             self.journal.add_upload(self.number, dumped)
-        seconds = await upload_verified(self.link, wire)
+        seconds = await upload_verified(self.link, items)
         self._drain_events()  # captures that came in meanwhile belong to the old upload's photos
         self.raw = items
         self._slots = photo_slots(items)
@@ -846,6 +920,16 @@ class FlightRunner:
             return True
         return False
 
+    async def start_safe_home(self) -> bool:
+        """Send the vehicle the safe way home now and return (the executor is stopping: the
+        autopilot flies it alone). False if this flight has nothing to retrace."""
+        if not self._in_the_air():
+            return False
+        self._safe_home_pending = True
+        self.outcome = "stopped"
+        await self._tick_returning()
+        return not self._safe_home_pending
+
     async def _tick_returning(self) -> None:
         """Upload and start the safe way home, retrying while the link is down."""
         if not self._safe_home_pending or not self.link.snapshot.link_alive():
@@ -1042,6 +1126,8 @@ class FlightRunner:
         index = cap.fields.get("image_index")
         index = int(index) if isinstance(index, int | float) else None
         self._note_capture_index(index)
+        if index is not None:
+            self._to_request += self._gaps.saw(index)
         self._stall.progress(cap.t)
         slot = self._photo_for(cap, index)
         if slot is None:
@@ -1057,6 +1143,7 @@ class FlightRunner:
             return
         tag, problem = self._geotag(cap, photo_id, slot.waypoint_seq)
         if problem is not None and self.options.camera_miss == "retake":
+            self.journal.record_event("capture_refused", {"photo_id": photo_id, "index": index, "why": problem})
             self._miss(photo_id, problem)
             return
         if self.journal.record_geotag(tag):

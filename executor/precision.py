@@ -5,7 +5,8 @@ makes it run away past the point, FINDINGS run 3) and the heading within MIS_YAW
 photographs when the hold ends, wherever the wind and the drifting estimate have put it by then:
 PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
 
-* each photo waypoint is uploaded with a long hold (``settle_max_s``, the upper bound);
+* each photo's hold is lengthened by ``expected_wait_s`` (:func:`with_pose_wait`: the splitter and
+  the in-flight time model budget it, so a wait never costs battery the plan did not count);
 * while the vehicle holds there the executor watches its own estimate (position, height AMSL in
   the plan's frame, heading, speed) and, once it is inside :class:`PoseTolerance`, sets the mission to
   the waypoint's IMAGE_START_CAPTURE item (MISSION_SET_CURRENT): PX4 shoots at once and goes on;
@@ -14,14 +15,9 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
 * MIS_YAW_ERR is lowered to the heading tolerance, because PX4 keeps the heading where it
   accepted it (the heading has to be right before the hold starts).
 
-The in-flight time model keeps the planned hold (:func:`planned_holds`): only the wire carries the
-long one (:func:`gated_holds`).
-
->>> from missions.mavlink_items import RawItem
->>> wp = RawItem(seq=0, frame=3, command=16, x=47.0, y=8.0, z=10, param1=1.0, photo_id="a")
->>> shot = RawItem(seq=1, frame=2, command=2000, photo_id="a")
->>> [it.param1 for it in gated_holds([wp, shot], 12.0)][0], planned_holds(gated_holds([wp, shot], 12.0), 12.0, 1.0)[0].param1
-(12.0, 1.0)
+>>> tol = PoseTolerance()
+>>> tol.after(0.0).horizontal_m, round(tol.after(60.0).horizontal_m, 3)  # widens with the wait, bounded
+(0.15, 0.375)
 """
 
 from __future__ import annotations
@@ -31,13 +27,34 @@ import math
 import time
 from dataclasses import dataclass
 
-from executor.attribution import PhotoSlot, photo_slots
+from executor.attribution import PhotoSlot
 from executor.geotags import angle_diff_deg
 from executor.link import Snapshot
 from missions.geodesy import distance_m
-from missions.mavlink_items import RawItem
+from missions.model import ItemKind, Survey
 
-__all__ = ["CaptureGate", "PoseTolerance", "gated_holds", "planned_holds"]
+__all__ = ["CaptureGate", "PoseTolerance", "with_pose_wait"]
+
+
+def with_pose_wait(survey: Survey, options: object) -> Survey:
+    """The survey as flown: each photo's hold lengthened by the expected wait for the pose (the
+    splitter and the in-flight time model then budget it)."""
+    wait = getattr(options, "pose", PoseTolerance()).expected_wait_s
+    base = survey.drone.photo_hold_s
+    missions = [
+        m.model_copy(
+            update={
+                "items": [
+                    it.model_copy(update={"hold_time_s": (it.hold_time_s or base) + wait})
+                    if it.kind == ItemKind.PHOTO
+                    else it
+                    for it in m.items
+                ]
+            }
+        )
+        for m in survey.missions
+    ]
+    return survey.model_copy(update={"missions": missions})
 
 
 @dataclass(frozen=True)
@@ -48,44 +65,20 @@ class PoseTolerance:
     vertical_m: float = 0.15
     heading_deg: float = 2.0
     speed_m_s: float = 0.8  # slower than this (PX4 holds with gusts pushing it about)
-    settle_max_s: float = 12.0  # the hold uploaded: PX4 shoots after it whatever happened
     fresh_s: float = 0.5  # a position older than this (wall) is not judged
     # Gusts push a holding vehicle about by decimetres: the position tolerance widens with the wait,
     # up to ``widen`` times by ``widen_after_s`` (wall), so a good moment is taken while it lasts and
     # the shot never falls to the end of the hold, whatever the vehicle is doing then.
     widen: float = 2.5
-    widen_after_s: float = 4.0
+    widen_after_s: float = 2.0
+    # Added to every photo's hold: the longest wait for the pose (PX4 shoots when the hold ends).
+    # Flights are split and timed with it, so a wait never costs battery the plan did not count.
+    expected_wait_s: float = 4.0
 
     def after(self, waited_s: float) -> PoseTolerance:
         """The tolerance after waiting ``waited_s`` at the pose."""
         k = 1.0 + (self.widen - 1.0) * min(1.0, max(0.0, waited_s) / self.widen_after_s)
         return dataclasses.replace(self, horizontal_m=self.horizontal_m * k, vertical_m=self.vertical_m * k)
-
-
-def _is_gated(item: RawItem, slot_waypoints: set[int]) -> bool:
-    return item.seq in slot_waypoints
-
-
-def gated_holds(items: list[RawItem], settle_max_s: float) -> list[RawItem]:
-    """The items as uploaded: every photo waypoint holds ``settle_max_s`` (idempotent)."""
-    waypoints = {slot.waypoint_seq for slot in photo_slots(items)}
-    return [
-        it.model_copy(update={"param1": max(float(it.param1 or 0.0), settle_max_s)})
-        if _is_gated(it, waypoints)
-        else it
-        for it in items
-    ]
-
-
-def planned_holds(items: list[RawItem], settle_max_s: float, hold_s: float) -> list[RawItem]:
-    """Undo :func:`gated_holds` (a mission read back after a restart): the planned hold again."""
-    waypoints = {slot.waypoint_seq for slot in photo_slots(items)}
-    return [
-        it.model_copy(update={"param1": hold_s})
-        if _is_gated(it, waypoints) and math.isclose(float(it.param1 or 0.0), settle_max_s)
-        else it
-        for it in items
-    ]
 
 
 @dataclass(frozen=True)
