@@ -5,13 +5,17 @@ makes it run away past the point, FINDINGS run 3) and the heading within MIS_YAW
 photographs when the hold ends, wherever the wind and the drifting estimate have put it by then:
 PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
 
-* each photo's hold is lengthened by ``expected_wait_s`` (:func:`with_pose_wait`: the splitter and
-  the in-flight time model budget it, so a wait never costs battery the plan did not count);
+* each photo's planned hold is lengthened by ``expected_wait_s`` (:func:`with_pose_wait`: the splitter
+  and the in-flight time model budget it, so a wait never costs battery the plan did not count);
+* on the wire the photo waypoint holds ``unattended_hold_s`` (:func:`wire_holds`): PX4 never ends the
+  hold by itself while the executor watches, so the shutter can never race the hold's end (a jump to a
+  capture item PX4 has already left would shoot again, wherever the vehicle is by then);
 * while the vehicle holds there the executor watches its own estimate (position, height AMSL in
   the plan's frame, heading, speed) and, once it is inside :class:`PoseTolerance`, sets the mission to
   the waypoint's IMAGE_START_CAPTURE item (MISSION_SET_CURRENT): PX4 shoots at once and goes on;
-* if that never happens (gusts), the hold ends and PX4 shoots anyway: no photo is lost by waiting,
-  and with the executor gone (kill -9) the mission flies on as planned;
+* if that never happens (gusts), the executor shoots when the planned hold is over (vehicle time:
+  a fast-time simulator runs faster than the executor's clock), as PX4 would have; with the executor
+  gone (kill -9, a hand-over) PX4 shoots after ``unattended_hold_s`` and flies on;
 * MIS_YAW_ERR is lowered to the heading tolerance, because PX4 keeps the heading where it
   accepted it (the heading has to be right before the hold starts).
 
@@ -24,16 +28,39 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from executor.attribution import PhotoSlot
+from executor.attribution import PhotoSlot, photo_slots
 from executor.geotags import angle_diff_deg
 from executor.link import Snapshot
 from missions.geodesy import distance_m
+from missions.mavlink_items import RawItem
 from missions.model import ItemKind, Survey
 
-__all__ = ["CaptureGate", "PoseTolerance", "with_pose_wait"]
+__all__ = ["CaptureGate", "PoseTolerance", "planned_holds", "wire_holds", "with_pose_wait"]
+
+ARRIVED_M = 2.0  # the wait for the pose starts inside PX4's acceptance radius (NAV_ACC_RAD)
+
+
+def wire_holds(items: list[RawItem], unattended_s: float) -> list[RawItem]:
+    """The items as uploaded: every photo waypoint holds ``unattended_s`` (idempotent)."""
+    waypoints = {slot.waypoint_seq for slot in photo_slots(items)}
+    return [
+        it.model_copy(update={"param1": max(float(it.param1 or 0.0), unattended_s)}) if it.seq in waypoints else it
+        for it in items
+    ]
+
+
+def planned_holds(items: list[RawItem], unattended_s: float, hold_of: Callable[[RawItem], float]) -> list[RawItem]:
+    """Undo :func:`wire_holds` (a mission read back after a restart): the planned holds again."""
+    waypoints = {slot.waypoint_seq for slot in photo_slots(items)}
+    return [
+        it.model_copy(update={"param1": hold_of(it)})
+        if it.seq in waypoints and math.isclose(float(it.param1 or 0.0), unattended_s)
+        else it
+        for it in items
+    ]
 
 
 def with_pose_wait(survey: Survey, options: object) -> Survey:
@@ -70,7 +97,8 @@ class PoseTolerance:
     # up to ``widen`` times by ``widen_after_s`` (wall), so a good moment is taken while it lasts and
     # the shot never falls to the end of the hold, whatever the vehicle is doing then.
     widen: float = 2.5
-    widen_after_s: float = 2.0
+    widen_after_s: float = 2.0  # vehicle seconds
+    unattended_hold_s: float = 15.0  # the hold on the wire: PX4 shoots by itself after it
     # Added to every photo's hold: the longest wait for the pose (PX4 shoots when the hold ends).
     # Flights are split and timed with it, so a wait never costs battery the plan did not count.
     expected_wait_s: float = 4.0
@@ -120,21 +148,35 @@ class CaptureGate:
         self.fired.clear()
         self.waits.clear()
 
-    def due(self, snap: Snapshot, slots: list[PhotoSlot], planned_heading: dict[int, float | None]) -> PhotoSlot | None:
-        """The photo whose capture item to jump to now, or None.
+    def due(
+        self,
+        snap: Snapshot,
+        slots: list[PhotoSlot],
+        planned_heading: dict[int, float | None],
+        *,
+        now_s: float,
+        vehicle_s: float,
+        hold_s: dict[int, float],
+    ) -> tuple[PhotoSlot, str] | None:
+        """The photo to shoot now and why ("pose" or "hold over"), or None.
 
-        Only while MISSION_CURRENT is that photo's waypoint (PX4 is approaching or holding there),
-        the position fresh, the vehicle slow and inside the tolerance.
+        Only while MISSION_CURRENT is that photo's waypoint; the wait starts once the vehicle is
+        inside the acceptance radius and lasts the planned hold (vehicle seconds ``vehicle_s``);
+        inside it, only with a fresh position (``now_s``: executor clock), the vehicle slow and
+        inside the (widening) tolerance.
         """
         slot = next((s for s in slots if s.waypoint_seq == snap.mission_current), None)
-        if slot is None or slot.waypoint_seq in self.fired:
+        if slot is None or slot.waypoint_seq in self.fired or not snap.has_position:
             return None
-        now = time.monotonic()
         error = pose_error(snap, slot, planned_heading.get(slot.waypoint_seq))
-        if error.horizontal_m > 2.0 * self.tolerance.widen * self.tolerance.horizontal_m:
-            return None  # still on the way: the wait starts near the pose
-        tol = self.tolerance.after(now - self.waits.setdefault(slot.waypoint_seq, now))
-        if now - snap.position_t > tol.fresh_s or not snap.has_position:
+        if slot.waypoint_seq not in self.waits and error.horizontal_m > ARRIVED_M:
+            return None  # still on the way
+        waited = vehicle_s - self.waits.setdefault(slot.waypoint_seq, vehicle_s)
+        if waited >= hold_s.get(slot.waypoint_seq, 0.0):
+            self.fired.add(slot.waypoint_seq)
+            return slot, "hold over"
+        tol = self.tolerance.after(waited)
+        if now_s - snap.position_t > tol.fresh_s:
             return None
         if not (math.isfinite(snap.ground_speed_m_s) and snap.ground_speed_m_s <= tol.speed_m_s):
             return None
@@ -143,4 +185,4 @@ class CaptureGate:
         if not error.within(tol):
             return None
         self.fired.add(slot.waypoint_seq)
-        return slot
+        return slot, "pose"

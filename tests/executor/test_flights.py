@@ -255,8 +255,10 @@ async def test_low_battery_return_and_resume(tmp_path: Path, noise_m: float) -> 
             refused = [d for _, _, d in journal.events("capture_duplicate")]
             unmatched = [d for _, _, d in journal.events("capture_unmatched")]
         # No picture taken on the way home: every capture of the simulator has its geotag, or is
-        # one the executor refused and retook (a shot caught mid-pause, off its planned view).
-        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken, (
+        # one the executor refused and retook (a shot caught mid-pause, off its planned view), or a
+        # second shot of a pose it marked as such (the shutter at the pose racing PX4's hold end).
+        extra = retaken + len(refused)
+        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + extra, (
             refused,
             unmatched,
             [(c["index"], c["source"]) for c in truth_captures(sim)],
