@@ -1,0 +1,196 @@
+"""Many buildings in one building file (a district tile): ``read_tile`` groups features into buildings."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import shapely
+import trimesh
+
+from missions.errors import SiteError
+from missions.geodesy import LocalFrame
+from missions.site.dem import DemGrid, read_dem
+from missions.site.file import SiteFile, load_site
+from missions.site.footprints import SitePart, feature_parts, load_obstacles, local_parts, read_features
+from missions.site.geojson import Feature, polygons_lonlat
+from missions.site.geometry import check_limits, local_point, site_frame
+from missions.site.meshes import read_mesh, to_local_mesh
+
+__all__ = ["DEFAULT_BUILDING_ID_PROPERTY", "TileBuilding", "TileGeometry", "read_tile"]
+
+DEFAULT_BUILDING_ID_PROPERTY = "building_id"
+
+
+@dataclass(frozen=True)
+class TileBuilding:
+    """One building of a many-building file: its id and its parts in the tile's local frame."""
+
+    id: str
+    parts: tuple[SitePart, ...]
+    feature_indices: tuple[int, ...]  # where its features are in the building file
+
+    @property
+    def footprint(self) -> shapely.Geometry:
+        """The union of its parts' footprints."""
+        return shapely.union_all([p.footprint for p in self.parts])
+
+
+@dataclass(frozen=True)
+class TileGeometry:
+    """A site whose building file holds many buildings, read once: every building, the targets, the rest.
+
+    Every building shares one local frame (the site's origin, else the centre of *all* buildings,
+    so that filtering the targets never moves it) and every non-target building is an obstacle of
+    the others. ``depot_xy`` is the site's ``takeoff``: where the district's surveys start from.
+    """
+
+    site: SiteFile
+    frame: LocalFrame
+    buildings: tuple[TileBuilding, ...]
+    target_ids: tuple[str, ...]
+    site_mesh: trimesh.Trimesh | None
+    obstacles: tuple[SitePart, ...]
+    depot_xy: tuple[float, float] | None
+    notes: tuple[str, ...] = ()
+    dem: DemGrid | None = None
+    building_source: str = ""
+
+    def building(self, building_id: str) -> TileBuilding:
+        """The building with this id (``SiteError`` naming the file when there is none)."""
+        for b in self.buildings:
+            if b.id == building_id:
+                return b
+        raise SiteError(
+            f"no building {building_id!r} in {self.building_source}",
+            source=self.site.source_path,
+            field="targets",
+        )
+
+
+def _building_ids(site: SiteFile, features: list[Feature], source: str) -> list[str] | None:
+    """Each feature's building id, or None for a file that is one building (no feature has the property)."""
+    prop = site.building_id_property or DEFAULT_BUILDING_ID_PROPERTY
+    values = [(f.properties or {}).get(prop) for f in features]
+    if all(v is None for v in values):
+        if site.building_id_property is not None:
+            raise SiteError(
+                f"no feature of {source} has the property {prop!r}",
+                source=site.source_path,
+                field="building_id_property",
+            )
+        if site.targets is not None:
+            raise SiteError(
+                f"targets need buildings told apart: no feature of {source} has {prop!r} "
+                "(set building_id_property)",
+                source=site.source_path,
+                field="targets",
+            )
+        return None
+    missing = next(i for i, v in enumerate([*values, None]) if v is None or isinstance(v, dict | list))
+    if missing < len(values):
+        raise SiteError(
+            f"missing or not a plain value (the building id, which other features have): {values[missing]!r}",
+            source=source,
+            field=f"features[{missing}].properties.{prop}",
+        )
+    return [str(v) for v in values]
+
+
+def _select_targets(
+    site: SiteFile, features: list[Feature], ids: list[str], groups: dict[str, list[int]], source: str
+) -> tuple[str, ...]:
+    """The ids of the buildings ``site.targets`` selects (all buildings when it is not given)."""
+    targets = site.targets
+    if targets is None:
+        return tuple(groups)
+    if targets.polygon is not None:
+        area = shapely.Polygon(targets.polygon)
+        if not area.is_valid:
+            raise SiteError(
+                f"polygon is not simple: {shapely.is_valid_reason(area)}",
+                source=site.source_path,
+                field="targets.polygon",
+            )
+        chosen = []
+        for building_id, indices in groups.items():
+            shape = shapely.union_all(
+                [polygons_lonlat(features[i], source, f"features[{i}]", "building") for i in indices]
+            )
+            if area.contains(shape.centroid):
+                chosen.append(building_id)
+        if not chosen:
+            raise SiteError(
+                f"selects no building of {source} (no footprint centre lies inside it)",
+                source=site.source_path,
+                field="targets.polygon",
+            )
+        return tuple(chosen)
+    assert targets.in_ is not None
+    prop = targets.property or site.building_id_property or DEFAULT_BUILDING_ID_PROPERTY
+    wanted = [str(v) for v in targets.in_]
+    value_of = [
+        None if (f.properties or {}).get(prop) is None else str((f.properties or {})[prop]) for f in features
+    ]
+    if all(v is None for v in value_of):
+        raise SiteError(
+            f"no feature of {source} has the property {prop!r}",
+            source=site.source_path,
+            field="targets.property",
+        )
+    for k, value in enumerate(wanted):
+        if value not in value_of:
+            raise SiteError(
+                f"{value!r} matches no building of {source} (by {prop!r})",
+                source=site.source_path,
+                field=f"targets.in[{k}]",
+            )
+    chosen_set = {ids[i] for i, v in enumerate(value_of) if v in wanted}
+    return tuple(b for b in groups if b in chosen_set)
+
+
+def read_tile(site_path: str | Path) -> TileGeometry | None:
+    """Read a site whose building file holds many buildings (a district); None for a one-building site.
+
+    A building file is many buildings when its features carry ``building_id_property`` (default
+    ``building_id``): features with the same value are one building's parts. Raises ``SiteError``
+    (one line naming the file and field) for a property no feature has, a feature without an id,
+    a ``targets`` value matching nothing or a polygon selecting nothing, and everything
+    ``read_site`` refuses.
+    """
+    site = load_site(site_path)
+    if site.building is None:
+        return None
+    source, features = read_features(site, site.building, "building")
+    ids = _building_ids(site, features, source)
+    if ids is None:
+        return None
+    groups: dict[str, list[int]] = {}
+    for index, building_id in enumerate(ids):
+        groups.setdefault(building_id, []).append(index)
+    target_ids = _select_targets(site, features, ids, groups, source)
+    lonlat = {b: feature_parts(site, features, indices, source) for b, indices in groups.items()}
+    frame, notes = site_frame(site, shapely.union_all([s for parts in lonlat.values() for s, *_ in parts]), None)
+    buildings = []
+    for building_id, parts in lonlat.items():
+        local = local_parts(parts, groups[building_id], frame, source)
+        buildings.append(TileBuilding(building_id, local, tuple(groups[building_id])))
+    site_mesh = None
+    if site.mesh is not None:
+        site_mesh = to_local_mesh(site, read_mesh(site, site.mesh, "mesh"), frame, "mesh")
+    obstacles = load_obstacles(site, frame)
+    dem = read_dem(site, frame) if site.dem is not None else None
+    depot = None if site.takeoff is None else local_point(site, site.takeoff, frame, "takeoff")
+    check_limits(site, None)
+    return TileGeometry(
+        site,
+        frame,
+        tuple(buildings),
+        target_ids,
+        site_mesh,
+        tuple(obstacles),
+        depot,
+        tuple(notes),
+        dem,
+        source,
+    )
