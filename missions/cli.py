@@ -12,7 +12,8 @@ import json
 from pathlib import Path
 
 from missions.errors import InputError, SafetyError
-from missions.export.outputs import FORMATS, write_outputs
+from missions.export.outputs import ALL_FORMATS, FORMATS, write_outputs
+from missions.export.wpml import WPML_DRONES
 from missions.io import load_survey, looks_like_survey
 from missions.model import Survey
 from missions.safety import check_flight
@@ -35,13 +36,17 @@ def _schema(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     survey = load_survey(args.survey)
     formats = tuple(args.formats) if args.formats else FORMATS
-    out = write_outputs(survey, args.out, formats=formats, check=not args.no_check)
+    out = write_outputs(
+        survey, args.out, formats=formats, check=not args.no_check, wpml_drone=args.wpml_drone
+    )
     print(f"{survey.name}: {len(out.flights)} flight(s), {len(survey.photo_ids)} photos -> {args.out}")
     for flight in out.flights:
         print(
             f"  flight-{flight.index:02d}: {len(flight.photo_ids)} photos, {flight.mavlink_item_count} MAVLink "
             f"items, {flight.estimated_time_s:.0f} s of {flight.budget_s:.0f} s"
         )
+    for kmz in out.kmz:
+        print(f"  {kmz} (DJI WPML, {WPML_DRONES[args.wpml_drone].name})")
     return 0
 
 
@@ -146,10 +151,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
     export = subparsers.add_parser(
         "export",
-        help="write .plan/.waypoints/KML/GeoJSON files of a survey",
+        help="write .plan/.waypoints/KML/GeoJSON (or DJI WPML .kmz) files of a survey",
         description="Split a survey.json into flights (one battery each) and write OUT/plans/flight-NN.plan and "
-        ".waypoints, OUT/missions/<id>.*, OUT/survey.kml and OUT/survey.geojson. Every flight is "
-        "safety-checked first.",
+        ".waypoints, OUT/missions/<id>.*, OUT/survey.kml and OUT/survey.geojson; with --format wpml, "
+        "OUT/wpml/flight-NN.kmz (DJI WPML) for the aircraft --wpml-drone. Every flight is safety-checked "
+        "first.",
     )
     export.add_argument("survey", metavar="SURVEY", help="a survey.json written by 'archcapture plan'")
     export.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
@@ -157,8 +163,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--format",
         dest="formats",
         action="append",
-        choices=FORMATS,
-        help="only this format (repeatable; default all)",
+        choices=ALL_FORMATS,
+        help=f"only this format (repeatable; default {', '.join(FORMATS)}; wpml only when asked)",
+    )
+    export.add_argument(
+        "--wpml-drone",
+        default="m3e",
+        choices=sorted(WPML_DRONES),
+        help="the DJI aircraft of --format wpml (its enum values and gimbal range; default m3e)",
     )
     export.add_argument(
         "--no-check",
