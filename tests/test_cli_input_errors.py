@@ -162,6 +162,24 @@ def _empty_mesh(site: Path) -> None:
     (site / "site.yaml").write_text((site / "site.yaml").read_text() + "mesh: recon.obj\n")
 
 
+def _nan_mesh_vertex(site: Path) -> None:
+    """A reconnaissance mesh (binary PLY) whose fourth vertex, on two faces of a box, is NaN."""
+    import numpy as np
+    import trimesh
+
+    box = trimesh.creation.box((4.0, 4.0, 4.0))
+    vertices = box.vertices.copy()
+    vertices[3] = [np.nan, 1.0, 2.0]
+    trimesh.Trimesh(vertices, box.faces, process=False).export(site / "recon.ply")
+    (site / "site.yaml").write_text((site / "site.yaml").read_text() + "mesh: recon.ply\n")
+
+
+def _inf_building_mesh_vertex(site: Path) -> None:
+    """A building mesh (OBJ) with an infinite coordinate in its third vertex, instead of the GeoJSON."""
+    (site / "building.obj").write_text("v 0 0 0\nv 10 0 0\nv 10 inf 0\nv 0 0 9\nf 1 2 3\nf 1 2 4\nf 2 3 4\n")
+    set_yaml(site, "building: building.geojson", "building_mesh: building.obj")
+
+
 def _bad_crs(site: Path) -> None:
     (site / "recon.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     (site / "site.yaml").write_text(
@@ -195,7 +213,13 @@ def _dem_without_crs(site: Path) -> None:
     from affine import Affine
 
     with rasterio.open(
-        site / "ground.tif", "w", driver="GTiff", height=4, width=4, count=1, dtype="float32",
+        site / "ground.tif",
+        "w",
+        driver="GTiff",
+        height=4,
+        width=4,
+        count=1,
+        dtype="float32",
         transform=Affine(1.0, 0.0, 0.0, 0.0, -1.0, 4.0),
     ) as dst:
         dst.write(np.zeros((4, 4), "float32"), 1)
@@ -290,6 +314,13 @@ CASES: list[tuple[str, Callable[[Path], None], str, str]] = [
     ("missing file", _missing_file, "site.yaml", "building: file not found"),
     ("unreadable mesh", _garbage_mesh, "recon.ply", "mesh: cannot read mesh"),
     ("empty mesh", _empty_mesh, "recon.obj", "mesh: "),
+    ("NaN mesh vertex", _nan_mesh_vertex, "recon.ply", "mesh: vertex 3 is (nan, 1, 2)"),
+    (
+        "inf building mesh vertex",
+        _inf_building_mesh_vertex,
+        "building.obj",
+        "building_mesh: vertex 2 is (10, inf, 0)",
+    ),
     ("unknown CRS", _bad_crs, "site.yaml", "mesh_crs: unknown or unusable CRS"),
     (
         "point without radius",
@@ -319,6 +350,18 @@ def test_bad_site_input(
     assert len(lines) == 1, lines
     assert lines[0].startswith("archcapture check: error: ")
     assert file_name in lines[0] and expected in lines[0], lines[0]
+
+
+def test_plan_refuses_a_nan_mesh_vertex(site: Path, tmp_path: Path) -> None:
+    """``plan`` (not only ``check``) stops before planning: trimesh alone would drop the vertex and plan."""
+    _nan_mesh_vertex(site)
+    result = run_cli(
+        "plan", str(site / "site.yaml"), "-o", str(tmp_path / "out"), "--no-report", "--no-progress"
+    )
+    assert result.returncode == 2, result.stderr
+    [line] = result.stderr.strip().splitlines()
+    assert "recon.ply: mesh: vertex 3 is (nan, 1, 2)" in line
+    assert not (tmp_path / "out" / "survey.json").exists()
 
 
 def test_valid_site_passes(site: Path) -> None:

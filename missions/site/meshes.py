@@ -11,15 +11,20 @@ from missions.errors import SiteError
 from missions.geodesy import LocalFrame
 from missions.site.file import MAX_ORIGIN_DISTANCE_M, SiteFile
 
-__all__ = ["mesh_centre_lonlat", "read_mesh", "to_local_mesh"]
+__all__ = ["check_finite_vertices", "mesh_centre_lonlat", "read_mesh", "to_local_mesh"]
 
 
 def read_mesh(site: SiteFile, relative: str, field_name: str) -> trimesh.Trimesh:
+    """Read a mesh file as it is, refuse it when broken, then let trimesh merge and clean it.
+
+    trimesh's default processing silently drops NaN/inf vertices and the faces on them, so a
+    corrupt mesh would plan as if a wall were missing: the raw vertices are checked first.
+    """
     path = site.path_of(relative)
     if not path.is_file():
         raise SiteError(f"file not found: {path}", source=site.source_path, field=field_name)
     try:
-        mesh = trimesh.load(str(path), force="mesh")
+        mesh = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds for a bad file: one boundary, one error
         raise SiteError(
             f"cannot read mesh: {type(exc).__name__}: {exc}".splitlines()[0],
@@ -30,9 +35,23 @@ def read_mesh(site: SiteFile, relative: str, field_name: str) -> trimesh.Trimesh
         raise SiteError(
             "mesh is empty (no faces: a point cloud is not a mesh)", source=str(path), field=field_name
         )
-    if not np.isfinite(mesh.vertices).all():
-        raise SiteError("mesh has non-finite vertex coordinates", source=str(path), field=field_name)
+    check_finite_vertices(np.asarray(mesh.vertices), str(path), field_name)
+    mesh.process()
     return mesh
+
+
+def check_finite_vertices(vertices: np.ndarray, source: str, field_name: str) -> None:
+    """``SiteError`` naming the first vertex (index and value) with a NaN or infinite coordinate."""
+    bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
+    if bad.size:
+        first = int(bad[0])
+        value = ", ".join(f"{float(v):g}" for v in vertices[first])
+        raise SiteError(
+            f"vertex {first} is ({value}): a mesh's coordinates must be finite numbers "
+            f"({bad.size} bad vertex{'es' if bad.size > 1 else ''})",
+            source=source,
+            field=field_name,
+        )
 
 
 def mesh_centre_lonlat(site: SiteFile, mesh: trimesh.Trimesh) -> tuple[float, float] | None:
