@@ -47,7 +47,11 @@ def survey_from_data(data: Any, source: str) -> Survey:
 
 
 def load_survey(path: str | Path) -> Survey:
-    """Read and validate ``survey.json``."""
+    """Read and validate ``survey.json``; its ``site_file`` comes back absolute (``Survey.site_path``).
+
+    Absolute in memory, relative on disk: a survey read here and saved elsewhere (``export -o``)
+    still names the same site file, and every command works from any directory.
+    """
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -61,7 +65,9 @@ def load_survey(path: str | Path) -> Survey:
         raise SurveyFileError(
             f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", source=source
         ) from exc
-    return survey_from_data(data, source)
+    survey = survey_from_data(data, source)
+    site = survey.site_path(path)
+    return survey if site is None else survey.model_copy(update={"site_file": str(site)})
 
 
 def looks_like_survey(data: Any) -> bool:
@@ -70,9 +76,17 @@ def looks_like_survey(data: Any) -> bool:
 
 
 def save_survey(survey: Survey, path: str | Path) -> Path:
-    """Write ``survey`` as indented JSON, atomically (a reader never sees half a file)."""
+    """Write ``survey`` as indented JSON, atomically (a reader never sees half a file).
+
+    ``site_file`` is written relative to the target's folder (``Survey.site_path`` without a
+    survey file: absolute, or relative to the working directory as ``plan`` was given it).
+    """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
+    site = survey.site_path()
+    if site is not None:
+        relative = os.path.relpath(site, Path(os.path.normpath(target.parent.absolute())))
+        survey = survey.model_copy(update={"site_file": Path(relative).as_posix()})
     text = survey.model_dump_json(indent=2) + "\n"
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
     try:

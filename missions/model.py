@@ -14,7 +14,9 @@ Every model is frozen pydantic: a survey file is data, never mutated in place.
 from __future__ import annotations
 
 import math
+import os
 from enum import Enum
+from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -275,7 +277,13 @@ class Survey(_Frozen):
 
     schema_version: Literal[1] = SCHEMA_VERSION
     name: str
-    site_file: str = Field(default="", description="the site file it was planned from, as given")
+    site_file: str = Field(
+        default="",
+        description=(
+            "the site file it was planned from; in survey.json relative to survey.json's folder (or absolute), "
+            "so the folder can be moved and read from anywhere; resolve it with Survey.site_path"
+        ),
+    )
     origin: GeoPoint
     takeoff: TakeoffPoint
     camera: Camera
@@ -304,6 +312,25 @@ class Survey(_Frozen):
         if len(set(mission_ids)) != len(mission_ids):
             raise ValueError("mission ids are not unique")
         return self
+
+    def site_path(self, survey_file: str | Path | None = None) -> Path | None:
+        """The site file as an absolute path: the one resolver of ``site_file`` every reader uses.
+
+        A relative ``site_file`` is relative to the folder of ``survey_file`` (the survey.json it
+        was read from); without ``survey_file`` (a survey just planned, not yet saved) to the
+        working directory, as the user typed it. None when the survey names no site file.
+
+        >>> s = Survey.model_construct(site_file="../sites/box/site.yaml")
+        >>> s.site_path("/data/out/survey.json").as_posix()
+        '/data/sites/box/site.yaml'
+        """
+        if not self.site_file:
+            return None
+        path = Path(self.site_file).expanduser()
+        if not path.is_absolute():
+            base = Path(survey_file).parent if survey_file is not None else Path()
+            path = base / path
+        return Path(os.path.normpath(path.absolute()))
 
     def mission(self, mission_id: str) -> Mission:
         """The mission with this id (KeyError naming it otherwise)."""

@@ -76,23 +76,22 @@ def write_run_view(run_dir: str | Path, plan_dir: str | Path | None = None) -> P
 def site_view(survey: Survey, folder: Path) -> ViewInput:
     """The survey with the building and obstacles of its site file (no coverage: that needs the planner).
 
-    The survey names the site file as given to ``plan``: tried as it is and beside ``folder``;
-    when it is gone the view shows the survey alone (paths, frusta, take-off, geofence).
+    The site file is where ``folder``'s survey.json names it (``Survey.site_path``); when it is
+    gone the view shows the survey alone (paths, frusta, take-off, geofence).
     """
-    given = Path(survey.site_file) if survey.site_file else None
-    for path in [given, folder / given] if given is not None and not given.is_absolute() else [given]:
-        if path is not None and path.is_file():
-            try:
-                geo = read_site(path)
-            except InputError:
-                break
-            return ViewInput(
-                survey,
-                building=geo.building,
-                obstacles=geo.obstacles,
-                building_mesh=geo.building_mesh,
-                site_mesh=geo.site_mesh,
-            )
+    path = survey.site_path(folder / "survey.json")
+    if path is not None and path.is_file():
+        try:
+            geo = read_site(path)
+        except InputError:
+            return ViewInput(survey)
+        return ViewInput(
+            survey,
+            building=geo.building,
+            obstacles=geo.obstacles,
+            building_mesh=geo.building_mesh,
+            site_mesh=geo.site_mesh,
+        )
     return ViewInput(survey)
 
 

@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["missions.site.cameras", "missions.split", "missions.safety", "missions.mavlink_items", "missions.geodesy"]
+MODULES = ["missions.site.cameras", "missions.model", "missions.split", "missions.safety", "missions.mavlink_items", "missions.geodesy"]
 
 
 @pytest.mark.parametrize("name", MODULES)
