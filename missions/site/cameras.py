@@ -47,7 +47,6 @@ CAMERA_PRESETS: dict[str, CameraPreset] = {
 }
 
 
-
 def _fov_deg(size_mm: float, focal_mm: float) -> float:
     return math.degrees(2.0 * math.atan(size_mm / (2.0 * focal_mm)))
 

@@ -10,6 +10,7 @@ import trimesh
 
 from missions.errors import SiteError
 from missions.geodesy import LocalFrame
+from missions.site.cityjson import is_cityjson
 from missions.site.dem import DemGrid, read_dem
 from missions.site.file import SiteFile, load_site
 from missions.site.footprints import SitePart, feature_parts, load_obstacles, local_parts, read_features
@@ -159,7 +160,7 @@ def read_tile(site_path: str | Path) -> TileGeometry | None:
     ``read_site`` refuses.
     """
     site = load_site(site_path)
-    if site.building is None:
+    if site.building is None or is_cityjson(site.path_of(site.building)):
         return None
     source, features = read_features(site, site.building, "building")
     ids = _building_ids(site, features, source)
@@ -170,7 +171,9 @@ def read_tile(site_path: str | Path) -> TileGeometry | None:
         groups.setdefault(building_id, []).append(index)
     target_ids = _select_targets(site, features, ids, groups, source)
     lonlat = {b: feature_parts(site, features, indices, source) for b, indices in groups.items()}
-    frame, notes = site_frame(site, shapely.union_all([s for parts in lonlat.values() for s, *_ in parts]), None)
+    frame, notes = site_frame(
+        site, shapely.union_all([s for parts in lonlat.values() for s, *_ in parts]), None
+    )
     buildings = []
     for building_id, parts in lonlat.items():
         local = local_parts(parts, groups[building_id], frame, source)

@@ -49,7 +49,6 @@ class Origin(LatLon):
     alt: float = Field(default=0.0, ge=-500.0, le=9000.0)
 
 
-
 class TargetFilter(_Strict):
     """Which buildings of a many-building file are targets: by property values, or inside a polygon.
 
@@ -80,7 +79,20 @@ class SiteFile(_Strict):
 
     name: str | None = Field(default=None, description="survey name; default the site file's stem")
     origin: Origin | None = Field(default=None, description="default: the footprint centroid, alt 0")
-    building: str | None = Field(default=None, description="GeoJSON of the target building (levels, parts)")
+    building: str | None = Field(
+        default=None,
+        description="GeoJSON of the target building (levels, parts), or a CityJSON city model (with building_id)",
+    )
+    building_id: str | None = Field(
+        default=None,
+        description="with a CityJSON building file: the target's CityObject id (the rest: neighbours)",
+    )
+    neighbour_radius_m: float = Field(
+        default=100.0,
+        gt=0.0,
+        le=2000.0,
+        description="with a CityJSON building file: buildings this close to the target are its neighbours",
+    )
     building_mesh: str | None = Field(default=None, description="mesh of the target building instead")
     mesh: str | None = Field(default=None, description="reconnaissance mesh of the whole site")
     mesh_crs: str | int | None = Field(
@@ -137,6 +149,8 @@ class SiteFile(_Strict):
             raise ValueError("give exactly one of building (GeoJSON) or building_mesh")
         if self.building is None and (self.targets is not None or self.building_id_property is not None):
             raise ValueError("targets and building_id_property need building (a GeoJSON of many buildings)")
+        if self.building is None and self.building_id is not None:
+            raise ValueError("building_id needs building (a CityJSON city model)")
         return self
 
     def path_of(self, relative: str) -> Path:

@@ -101,9 +101,9 @@ def feature_heights(
     return min_height, height
 
 
-
 OBSTACLE_QUAD_SEGMENTS = 8  # a point obstacle becomes a 32-gon of its radius
 MIN_AREA_M2 = 0.01
+
 
 def to_local(shape: shapely.Geometry, frame: LocalFrame) -> shapely.Geometry:
     """Transform lon/lat geometry into the local frame (vectorised over all coordinates)."""
@@ -120,7 +120,6 @@ def read_features(site: SiteFile, relative: str, field_name: str) -> tuple[str, 
     if not path.is_file():
         raise SiteError(f"file not found: {path}", source=site.source_path, field=field_name)
     return str(path), load_geojson(path)
-
 
 
 def load_levels(site: SiteFile) -> tuple[str, list[tuple[shapely.Geometry, float, float, str]]]:
@@ -180,7 +179,6 @@ def _drop_outlines(
     return kept
 
 
-
 def load_obstacles(site: SiteFile, frame: LocalFrame) -> list[SitePart]:
     if site.obstacles is None:
         return []
@@ -209,7 +207,6 @@ def load_obstacles(site: SiteFile, frame: LocalFrame) -> list[SitePart]:
     return out
 
 
-
 @dataclass(frozen=True)
 class SitePart:
     """A level, building part or obstacle: a local footprint extruded from ``min_height_m`` to ``height_m``."""
@@ -218,7 +215,6 @@ class SitePart:
     min_height_m: float
     height_m: float
     label: str = ""
-
 
 
 def local_parts(
@@ -234,7 +230,9 @@ def local_parts(
         local = to_local(shape, frame)
         if local.area < MIN_AREA_M2:
             raise SiteError(
-                f"polygon has no area ({local.area:.3g} m2)", source=source, field=f"features[{index}].geometry"
+                f"polygon has no area ({local.area:.3g} m2)",
+                source=source,
+                field=f"features[{index}].geometry",
             )
         out.append(SitePart(local, low, high, label))
     return tuple(out)

@@ -138,7 +138,6 @@ class GeoJSONFile(BaseModel):
     root: FeatureCollection | Feature | Geometry = Field(discriminator="type")
 
 
-
 def load_geojson(path: Path) -> list[Feature]:
     """The features of a GeoJSON file (a bare geometry becomes one feature without properties)."""
     data = read_structured(path)
@@ -163,7 +162,6 @@ def load_geojson(path: Path) -> list[Feature]:
     if isinstance(root, Feature):
         return [root]
     return [Feature(type="Feature", geometry=root, properties={})]
-
 
 
 _LOCATION = re.compile(r"^(?P<what>[^\[]+)\[(?P<x>-?[\d.eE+-]+) (?P<y>-?[\d.eE+-]+)\]$")

@@ -11,13 +11,13 @@ import trimesh
 
 from missions.errors import SiteError
 from missions.geodesy import LocalFrame
+from missions.site.cityjson import check_target_id, is_cityjson, load_cityjson, local_mesh, neighbour_parts
 from missions.site.dem import DemGrid, read_dem
 from missions.site.file import MAX_ORIGIN_DISTANCE_M, LatLon, SiteFile, load_site
 from missions.site.footprints import SitePart, load_levels, load_obstacles, local_parts
 from missions.site.meshes import mesh_centre_lonlat, read_mesh, to_local_mesh
 
 __all__ = ["SiteGeometry", "check_building_limits", "check_limits", "local_point", "read_site", "site_frame"]
-
 
 
 def site_frame(
@@ -41,7 +41,6 @@ def site_frame(
     ]
 
 
-
 def local_point(site: SiteFile, point: LatLon, frame: LocalFrame, field_name: str) -> tuple[float, float]:
     x, y = frame.to_local(point.lat, point.lon)
     xy = (float(x), float(y))
@@ -52,7 +51,6 @@ def local_point(site: SiteFile, point: LatLon, frame: LocalFrame, field_name: st
             field=field_name,
         )
     return xy
-
 
 
 @dataclass(frozen=True)
@@ -76,7 +74,6 @@ class SiteGeometry:
             return self.site.name
         path = Path(self.site.source_path)
         return path.resolve().parent.name if path.stem == "site" else path.stem
-
 
 
 def check_limits(site: SiteFile, building_top_m: float | None) -> None:
@@ -113,16 +110,10 @@ def check_building_limits(site: SiteFile, building_top_m: float) -> None:
     check_limits(site, building_top_m)
 
 
-def read_site(site_path: str | Path) -> SiteGeometry:
-    """Read and validate a site file and everything it references, in local metres about the origin.
-
-    Raises ``SiteError`` (one line: file, field, what is wrong) for any malformed input: rings
-    open, too short or self-intersecting (with the place in lon/lat), heights missing, negative
-    or inverted, an origin or take-off kilometres from the building, a mesh unreadable or empty,
-    an unknown CRS, a take-off inside the building or an obstacle.
-    """
-    site = load_site(site_path)
-    notes: list[str] = []
+def _footprint_or_mesh_target(
+    site: SiteFile,
+) -> tuple[LocalFrame, list[str], list[SitePart], trimesh.Trimesh | None]:
+    """The target from GeoJSON levels/parts or from ``building_mesh``: the frame, notes, levels, mesh."""
     parts: list[tuple[shapely.Geometry, float, float, str]] = []
     building_source = ""
     footprint_lonlat = None
@@ -133,13 +124,11 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     else:
         assert site.building_mesh is not None
         raw_building_mesh = read_mesh(site, site.building_mesh, "building_mesh")
-    frame, origin_notes = site_frame(
+    frame, notes = site_frame(
         site,
         footprint_lonlat,
         None if raw_building_mesh is None else mesh_centre_lonlat(site, raw_building_mesh),
     )
-    notes += origin_notes
-
     levels = list(local_parts(parts, range(len(parts)), frame, building_source))
     if levels:
         away = shapely.distance(shapely.Point(0.0, 0.0), shapely.union_all([lv.footprint for lv in levels]))
@@ -153,10 +142,59 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     building_mesh = (
         None if raw_building_mesh is None else to_local_mesh(site, raw_building_mesh, frame, "building_mesh")
     )
-    site_mesh = None
+    return frame, notes, levels, building_mesh
+
+
+def _city_target(
+    site: SiteFile,
+) -> tuple[LocalFrame, list[str], list[SitePart], trimesh.Trimesh, list[SitePart], list[trimesh.Trimesh]]:
+    """The target from a CityJSON model (its LoD mesh), and its neighbours as obstacle prisms and meshes."""
+    assert site.building is not None
+    model = load_cityjson(site.path_of(site.building))
+    target = check_target_id(site, model)
+    notes = [f"target {target.id} from {model.source} at LoD {target.lod} ({model.crs})"]
+    if site.origin is not None:
+        frame = LocalFrame(site.origin.lat, site.origin.lon, site.origin.alt)
+    else:
+        lon, lat = model.lonlat(target.vertices)
+        centre = shapely.MultiPoint(np.column_stack([lon, lat])).convex_hull.centroid
+        frame = LocalFrame(float(centre.y), float(centre.x), target.lowest_m)
+        notes.append(
+            f"origin defaulted to the target's centre {centre.y:.7f}, {centre.x:.7f} on its lowest point "
+            f"({target.lowest_m:.2f} m)"
+        )
+    mesh = local_mesh(model, target, frame)
+    away = float(np.hypot(*mesh.vertices[:, :2].mean(axis=0)))
+    if away > MAX_ORIGIN_DISTANCE_M:
+        raise SiteError(
+            f"is {away / 1000:.1f} km from building {target.id}; expected within "
+            f"{MAX_ORIGIN_DISTANCE_M / 1000:g} km",
+            source=site.source_path,
+            field="origin",
+        )
+    neighbours, meshes = neighbour_parts(model, target, frame, site.neighbour_radius_m)
+    notes.append(f"{len(neighbours)} neighbouring building(s) within {site.neighbour_radius_m:g} m")
+    return frame, notes, [], mesh, neighbours, meshes
+
+
+def read_site(site_path: str | Path) -> SiteGeometry:
+    """Read and validate a site file and everything it references, in local metres about the origin.
+
+    Raises ``SiteError`` (one line: file, field, what is wrong) for any malformed input: rings
+    open, too short or self-intersecting (with the place in lon/lat), heights missing, negative
+    or inverted, an origin or take-off kilometres from the building, a mesh unreadable or empty,
+    an unknown CRS, a take-off inside the building or an obstacle.
+    """
+    site = load_site(site_path)
+    if site.building is not None and is_cityjson(site.path_of(site.building)):
+        frame, notes, levels, building_mesh, neighbours, meshes = _city_target(site)
+    else:
+        frame, notes, levels, building_mesh = _footprint_or_mesh_target(site)
+        neighbours, meshes = [], []
     if site.mesh is not None:
-        site_mesh = to_local_mesh(site, read_mesh(site, site.mesh, "mesh"), frame, "mesh")
-    obstacles = load_obstacles(site, frame)
+        meshes = [to_local_mesh(site, read_mesh(site, site.mesh, "mesh"), frame, "mesh"), *meshes]
+    site_mesh = None if not meshes else trimesh.util.concatenate(meshes)
+    obstacles = [*load_obstacles(site, frame), *neighbours]
     dem = read_dem(site, frame) if site.dem is not None else None
     takeoff_xy = None
     if site.takeoff is not None:

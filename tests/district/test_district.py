@@ -81,7 +81,10 @@ def without_wall_clock(value: object) -> object:
 
 
 def survey_of(folder: Path) -> object:
-    return without_wall_clock(json.loads((folder / "survey.json").read_text(encoding="utf-8")))
+    data = json.loads((folder / "survey.json").read_text(encoding="utf-8"))
+    if data.get("site_file"):  # stored relative to survey.json: compare the file it names
+        data["site_file"] = os.path.normpath(folder / data["site_file"])
+    return without_wall_clock(data)
 
 
 @pytest.fixture(scope="module")
@@ -184,9 +187,7 @@ def test_a_site_filtered_to_one_target_plans_it_the_same(district: dict, tmp_pat
     alone = survey_of(tmp_path / "one")
     together = survey_of(district["out"] / b)
     assert isinstance(alone, dict) and isinstance(together, dict)
-    # site_file is stored relative to each survey.json: both name their own site file
-    assert (tmp_path / "one" / alone.pop("site_file")).resolve() == one.resolve()
-    assert (district["out"] / b / together.pop("site_file")).resolve() == district["site"].resolve()
+    assert alone.pop("site_file") == str(one) and together.pop("site_file") == str(district["site"])
     assert alone == together
 
 
@@ -199,11 +200,10 @@ def test_serial_run_matches_ray(district: dict, tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     assert "serial" in json.loads((tmp_path / "serial" / "district.json").read_text())["totals"]["engine"]
     for b in FIVE[3:]:
-        serial, on_ray = survey_of(tmp_path / "serial" / b), survey_of(district["out"] / b)
-        assert isinstance(serial, dict) and isinstance(on_ray, dict)
-        assert (tmp_path / "serial" / b / serial.pop("site_file")).resolve() == two.resolve()
-        on_ray.pop("site_file")
-        assert serial == on_ray
+        assert survey_of(tmp_path / "serial" / b) == {
+            **survey_of(district["out"] / b),  # type: ignore[dict-item]
+            "site_file": str(two),
+        }
 
 
 def test_single_building_plan_does_not_import_ray(tmp_path: Path) -> None:
