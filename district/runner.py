@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from district.work import BuildingResult, WorkOrder, plan_building
+from missions.io import save_survey, survey_from_data
 from planning.tile import Tile, neighbourhood_model
 
 __all__ = ["DistrictOptions", "DistrictRun", "building_dir", "input_key", "run_district"]
@@ -96,14 +97,22 @@ def _previous(out: Path) -> dict[str, dict[str, Any]]:
         return {}  # an unreadable summary resumes nothing: every building is planned again
 
 
-def _write_files(out: Path, result: BuildingResult) -> None:
-    """The building's files into ``OUT/<building>/``, replacing an older run's (through a staging folder)."""
+def _write_files(out: Path, result: BuildingResult, site_file: str) -> None:
+    """The building's files into ``OUT/<building>/``, replacing an older run's (through a staging folder).
+
+    survey.json names its site file relative to itself: the worker wrote it in a scratch folder,
+    so it is saved again here, relative to its final place.
+    """
     final = out / building_dir(result.building_id)
     staging = out / f".{building_dir(result.building_id)}.partial"
     shutil.rmtree(staging, ignore_errors=True)
     for relative, data in result.files.items():
         path = staging / relative
         path.parent.mkdir(parents=True, exist_ok=True)
+        if relative == "survey.json":
+            survey = survey_from_data(json.loads(data), source=str(final / relative))
+            save_survey(survey.model_copy(update={"site_file": site_file}), path, relative_to=final)
+            continue
         path.write_bytes(data)
     shutil.rmtree(final, ignore_errors=True)
     staging.rename(final)
@@ -150,7 +159,7 @@ def run_district(
 
     def accept(result: BuildingResult) -> None:
         if result.status == "planned":
-            _write_files(out, result)
+            _write_files(out, result, str(Path(tile.geo.site.source_path).absolute()))
         run.records[result.building_id] = {
             **result.record(),
             "input_key": keys[result.building_id],

@@ -75,17 +75,19 @@ def looks_like_survey(data: Any) -> bool:
     return isinstance(data, dict) and "schema_version" in data and "missions" in data
 
 
-def save_survey(survey: Survey, path: str | Path) -> Path:
+def save_survey(survey: Survey, path: str | Path, *, relative_to: str | Path | None = None) -> Path:
     """Write ``survey`` as indented JSON, atomically (a reader never sees half a file).
 
-    ``site_file`` is written relative to the target's folder (``Survey.site_path`` without a
-    survey file: absolute, or relative to the working directory as ``plan`` was given it).
+    ``site_file`` is written relative to the target's folder, or to ``relative_to`` for a file
+    written in a staging folder and moved there later (``Survey.site_path`` without a survey
+    file: absolute, or relative to the working directory as ``plan`` was given it).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     site = survey.site_path()
     if site is not None:
-        relative = os.path.relpath(site, Path(os.path.normpath(target.parent.absolute())))
+        base = Path(relative_to) if relative_to is not None else target.parent
+        relative = os.path.relpath(site, Path(os.path.normpath(base.absolute())))
         survey = survey.model_copy(update={"site_file": Path(relative).as_posix()})
     text = survey.model_dump_json(indent=2) + "\n"
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)

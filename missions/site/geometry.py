@@ -189,6 +189,12 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     if site.building is not None and is_cityjson(site.path_of(site.building)):
         frame, notes, levels, building_mesh, neighbours, meshes = _city_target(site)
     else:
+        if site.building_id is not None:
+            raise SiteError(
+                f"names a CityObject, but {site.building} is not a CityJSON file (its 'type' is not \"CityJSON\")",
+                source=site.source_path,
+                field="building_id",
+            )
         frame, notes, levels, building_mesh = _footprint_or_mesh_target(site)
         neighbours, meshes = [], []
     if site.mesh is not None:

@@ -189,11 +189,10 @@ SPEED = 20.0  # simulated seconds per wall-clock second, as the executor's fligh
 GNSS_NOISE_M, WIND = 2.0, "4.0,3.0"  # realistic conditions: drifting GNSS error, wind with gusts
 
 
-def test_the_cityjson_site_plans_and_flies_in_the_simulator(tmp_path: Path) -> None:
-    """Planned from city.json, flown whole through the real mavsdk binding against the simulator over UDP."""
-    from simulator.testing import running_simulator
-
-    out, run = tmp_path / "out", tmp_path / "run"
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shipped CityJSON site planned once through the command line."""
+    out = tmp_path_factory.mktemp("cityjson") / "out"
     done = subprocess.run(
         [
             sys.executable,
@@ -212,6 +211,17 @@ def test_the_cityjson_site_plans_and_flies_in_the_simulator(tmp_path: Path) -> N
         cwd=REPO,
     )
     assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.mark.parametrize("noise_m", [0.0, GNSS_NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+def test_the_cityjson_site_plans_and_flies_in_the_simulator(
+    planned: Path, tmp_path: Path, noise_m: float
+) -> None:
+    """Planned from city.json, flown whole through the real mavsdk binding against the simulator over UDP."""
+    from simulator.testing import running_simulator
+
+    out, run = planned, tmp_path / "run"
     survey = json.loads((out / "survey.json").read_text())
     photos = {i["id"]: i for m in survey["missions"] for i in m["items"] if i["kind"] == "photo"}
     assert len(photos) > 50
@@ -221,9 +231,7 @@ def test_the_cityjson_site_plans_and_flies_in_the_simulator(tmp_path: Path) -> N
         home=home,
         speed=SPEED,
         battery_s=survey["drone"]["flight_time_s"],
-        gps_noise_m=GNSS_NOISE_M,
-        wind=WIND,
-        seed=3,
+        **({} if noise_m == 0 else {"gps_noise_m": noise_m, "wind": WIND, "seed": 1}),
     ) as sim:
         fly = ["fly", str(out / "survey.json"), "--connect", sim.connection_url, "--run-dir", str(run)]
         flown = subprocess.run(
@@ -241,7 +249,7 @@ def test_the_cityjson_site_plans_and_flies_in_the_simulator(tmp_path: Path) -> N
     # each photo really taken near its pose: PX4 accepts a waypoint inside its acceptance radius of
     # its own estimate, and the estimate drifts by the GNSS error
     geo = read_site(SITE / "site.yaml")
-    bound = survey["drone"]["acceptance_radius_m"] + 2 * GNSS_NOISE_M
+    bound = survey["drone"]["acceptance_radius_m"] + 2 * noise_m
     lat, lon = np.array([c["lat"] for c in captures]), np.array([c["lon"] for c in captures])
     cx, cy = geo.frame.to_local(lat, lon)
     true_xyz = np.column_stack(
@@ -261,3 +269,11 @@ def trimesh_distance(mesh: Any, points: np.ndarray) -> np.ndarray:
     import trimesh
 
     return np.asarray(trimesh.proximity.signed_distance(mesh, points))
+
+
+def test_building_id_with_a_geojson_building_is_refused(tmp_path: Path) -> None:
+    box = tmp_path / "box"
+    shutil.copytree(REPO / "examples" / "sites" / "synthetic-box", box)
+    (box / "site.yaml").write_text((box / "site.yaml").read_text() + "building_id: way-1\n")
+    done = run_check(box)
+    assert done.returncode == 2 and "site.yaml: building_id: names a CityObject" in done.stderr, done.stderr
