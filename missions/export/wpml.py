@@ -246,7 +246,8 @@ def _serialise(root: ET.Element) -> bytes:
     ET.register_namespace("", KML_NS)
     ET.register_namespace("wpml", WPML_NS)
     ET.indent(root)
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    text: bytes = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    return text
 
 
 def waylines_document(

@@ -177,6 +177,15 @@ def _city_target(
     return frame, notes, [], mesh, neighbours, meshes
 
 
+def _joined(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh | None:
+    """One site mesh of the given ones (the file's ``mesh`` and a city model's neighbours), None for none."""
+    if not meshes:
+        return None
+    joined = meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
+    assert isinstance(joined, trimesh.Trimesh)
+    return joined
+
+
 def read_site(site_path: str | Path) -> SiteGeometry:
     """Read and validate a site file and everything it references, in local metres about the origin.
 
@@ -186,6 +195,7 @@ def read_site(site_path: str | Path) -> SiteGeometry:
     an unknown CRS, a take-off inside the building or an obstacle.
     """
     site = load_site(site_path)
+    building_mesh: trimesh.Trimesh | None
     if site.building is not None and is_cityjson(site.path_of(site.building)):
         frame, notes, levels, building_mesh, neighbours, meshes = _city_target(site)
     else:
@@ -199,7 +209,7 @@ def read_site(site_path: str | Path) -> SiteGeometry:
         neighbours, meshes = [], []
     if site.mesh is not None:
         meshes = [to_local_mesh(site, read_mesh(site, site.mesh, "mesh"), frame, "mesh"), *meshes]
-    site_mesh = None if not meshes else trimesh.util.concatenate(meshes)
+    site_mesh = _joined(meshes)
     obstacles = [*load_obstacles(site, frame), *neighbours]
     dem = read_dem(site, frame) if site.dem is not None else None
     takeoff_xy = None

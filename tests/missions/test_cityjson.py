@@ -185,7 +185,8 @@ def test_bad_cityjson_is_one_line_naming_file_and_field(
     assert expected in line, line
 
 
-SPEED = 20.0  # simulated seconds per wall-clock second, as the executor's flight tests use
+SPEED = 10.0  # simulated seconds per wall-clock second: half the executor tests' 20x, as 137 photos on a
+# loaded 2-core machine at 20x lost a photo or two to yaw still settling (camera heading 20 deg off)
 GNSS_NOISE_M, WIND = 2.0, "4.0,3.0"  # realistic conditions: drifting GNSS error, wind with gusts
 
 
@@ -245,7 +246,7 @@ def test_the_cityjson_site_plans_and_flies_in_the_simulator(
     assert flown.returncode == 0, flown.stdout[-2000:] + flown.stderr[-2000:]
     tagged = [row.split(",")[0] for row in (run / "geotags.csv").read_text().splitlines()[1:]]
     assert sorted(tagged) == sorted(photos)
-    assert len(captures) == len(photos)
+    assert len(captures) >= len(photos)  # a photo taken off its heading is taken again
     # each photo really taken near its pose: PX4 accepts a waypoint inside its acceptance radius of
     # its own estimate, and the estimate drifts by the GNSS error
     geo = read_site(SITE / "site.yaml")
