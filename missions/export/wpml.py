@@ -21,7 +21,8 @@ lost action ``hover``, never a straight-line return through the building.
 
 The format's limits are checked before anything is written; each is one ``InputError`` line
 naming the flight and the value: waypoint count (2 to the aircraft's maximum), gimbal pitch
-within the chosen aircraft's controllable range, speed and take-off height within WPML's.
+within the chosen aircraft's controllable range, no gimbal yaw off the nose, speed and take-off
+height within WPML's.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ WAYLINES_PATH = "wpmz/waylines.wpml"
 # WPML's documented ranges (Cloud API, DJI WPML common elements / waylines.wpml)
 SPEED_RANGE_M_S = (1.0, 15.0)  # wpml:autoFlightSpeed / wpml:waypointSpeed
 TAKEOFF_SECURITY_HEIGHT_RANGE_M = (1.2, 1500.0)  # wpml:takeOffSecurityHeight (remote controller)
+# The exported action turns the gimbal in pitch only (the heading turns the camera): a photo that
+# needs the camera turned off the nose cannot be written, rather than written wrong.
+GIMBAL_YAW_TOLERANCE_DEG = 0.5
 
 
 @dataclass(frozen=True)
@@ -124,6 +128,12 @@ def check_wpml_limits(flight: Flight, survey: Survey, drone: WpmlDrone, limits: 
             raise InputError(
                 f"gimbal pitch {item.gimbal_pitch_deg:g} deg is outside the {drone.name}'s "
                 f"{low:g} to {high:g} deg",
+                field=_where(flight, index),
+            )
+        if item.kind is FlightItemKind.PHOTO and abs(item.gimbal_yaw_deg) > GIMBAL_YAW_TOLERANCE_DEG:
+            raise InputError(
+                f"gimbal yaw {item.gimbal_yaw_deg:g} deg: the {drone.name}'s camera looks along the nose "
+                "(plan with the vehicle heading instead)",
                 field=_where(flight, index),
             )
         if not all(
@@ -323,10 +333,7 @@ def template_document(
 
 def _length_m(items: list[FlightItem]) -> float:
     return float(
-        sum(
-            math.dist((a.x_m, a.y_m, a.z_m), (b.x_m, b.y_m, b.z_m))
-            for a, b in itertools.pairwise(items)
-        )
+        sum(math.dist((a.x_m, a.y_m, a.z_m), (b.x_m, b.y_m, b.z_m)) for a, b in itertools.pairwise(items))
     )
 
 

@@ -19,7 +19,7 @@ from survey_factory import mission, survey
 
 from missions.errors import InputError
 from missions.export.outputs import write_outputs
-from missions.export.wpml import WpmlDrone, write_kmz
+from missions.export.wpml import WPML_DRONES, WpmlDrone, write_kmz
 from missions.split import split_survey
 
 REPO = Path(__file__).resolve().parents[2]
@@ -179,3 +179,13 @@ def test_unknown_wpml_aircraft_is_an_input_error(tmp_path: Path) -> None:
     box = survey([mission("w1", 4.0, [0.0, 8.0])])
     with pytest.raises(InputError, match="unknown WPML aircraft 'phantom'"):
         write_outputs(box, tmp_path, formats=["wpml"], wpml_drone="phantom")
+
+
+def test_a_photo_needing_gimbal_yaw_is_refused_not_written_wrong(tmp_path: Path) -> None:
+    wall = mission("w1", 4.0, [0.0, 8.0, 16.0])
+    turned = [i.model_copy(update={"gimbal_yaw_deg": 30.0}) if i.kind == "photo" else i for i in wall.items]
+    side = survey([wall.model_copy(update={"items": turned})])
+    [flight] = split_survey(side)
+    with pytest.raises(InputError, match=r"flight 01 waypoint \d+: gimbal yaw 30 deg"):
+        write_kmz(flight, side, tmp_path / "f.kmz", WPML_DRONES["m3e"])
+    assert not (tmp_path / "f.kmz").exists()
