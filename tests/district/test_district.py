@@ -81,7 +81,10 @@ def without_wall_clock(value: object) -> object:
 
 
 def survey_of(folder: Path) -> object:
-    return without_wall_clock(json.loads((folder / "survey.json").read_text(encoding="utf-8")))
+    data = json.loads((folder / "survey.json").read_text(encoding="utf-8"))
+    if data.get("site_file"):  # stored relative to survey.json: compare the file it names
+        data["site_file"] = os.path.normpath(folder / data["site_file"])
+    return without_wall_clock(data)
 
 
 @pytest.fixture(scope="module")
