@@ -2,7 +2,8 @@
 
 * **Ray, local or a cluster.** With no address Ray starts locally on this machine's cores;
   ``address`` (``--ray-address ray://host:10001``) or ``RAY_ADDRESS`` runs the same plan on a
-  cluster. ``serial`` plans in this process, one building after another (the benchmark's
+  cluster (``district.ray_connect``: an address where nothing answers fails in one line within
+  its deadline). ``serial`` plans in this process, one building after another (the benchmark's
   baseline; no Ray at all).
 * **One tile, put once.** The tile (its site model and geometry) goes into the object store
   once; tasks get its reference and each worker process deserialises it once (``_tile_of``).
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
 import shutil
 import struct
@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from district.ray_connect import connect_ray
 from district.work import BuildingResult, WorkOrder, plan_building
 from planning.tile import Tile, neighbourhood_model
 
@@ -197,22 +198,6 @@ def _task(ref_box: list[Any], building_id: str, order: WorkOrder) -> BuildingRes
     return plan_building(_tile_of(ref_box), building_id, order)
 
 
-def _init_ray(address: str | None) -> Any:
-    import ray
-
-    address = address or os.environ.get("RAY_ADDRESS") or None
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = {
-            "include_dashboard": False,
-            "logging_level": "WARNING",
-            "log_to_driver": False,
-        }
-        if address is None:
-            kwargs["num_cpus"] = os.cpu_count() or 1
-        ray.init(address=address, **kwargs)
-    return ray
-
-
 def _on_ray(
     tile: Tile, todo: list[str], order: WorkOrder, options: DistrictOptions, run: DistrictRun
 ) -> Iterator[BuildingResult]:
@@ -220,7 +205,7 @@ def _on_ray(
     if not todo:
         run.engine = "ray (nothing to plan)"
         return
-    ray = _init_ray(options.address)
+    ray = connect_ray(options.address)
     cpus = int(ray.cluster_resources().get("CPU", 1))
     run.engine, run.cpus = f"ray {ray.__version__}", cpus
     window = options.in_flight or 2 * cpus
