@@ -4,6 +4,12 @@ Why exiftool (``libimage-exiftool-perl``, through ``pyexiftool``): it reads and 
 maker's EXIF and XMP, DJI's drone namespace included, and keeps one process open for a whole
 card instead of one per file.
 
+A file that is not a whole image (empty, truncated, its header overwritten) is kept on the
+list with ``damage`` saying why: exiftool's own error on the file, else Pillow decoding a JPEG
+at 1/8 scale (``draft``: the whole entropy-coded stream is read, a truncated one fails, at a
+fraction of a full decode's time). The hand-over leaves such files out, ties every other one
+and then names them (``dataset.handover``).
+
 The capture time is ``EXIF:DateTimeOriginal`` plus ``SubSecTimeOriginal`` when present, shifted
 by ``OffsetTimeOriginal`` when the camera wrote one; otherwise it is the camera's clock as it
 was set, and the matcher solves the offset (``dataset.matching``).
@@ -20,9 +26,11 @@ from typing import Any
 
 from missions.errors import ArchcaptureError, InputError
 
-__all__ = ["IMAGE_SUFFIXES", "CardImage", "ExiftoolError", "exiftool_helper", "read_card"]
+__all__ = ["IMAGE_SUFFIXES", "CardImage", "ExiftoolError", "exiftool_helper", "jpeg_damage", "read_card"]
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".tif", ".tiff", ".dng")
+JPEG_SUFFIXES = (".jpg", ".jpeg")
+ERROR_TAGS = ("ExifTool:Error",)  # exiftool's verdict on a file it cannot parse (empty, not an image)
 # exiftool's composite joins DateTimeOriginal, SubSecTimeOriginal and OffsetTimeOriginal as one string
 TIME_TAGS = ("EXIF:DateTimeOriginal", "Composite:SubSecDateTimeOriginal")
 EXIF_TIME = re.compile(
@@ -41,6 +49,7 @@ class CardImage:
     path: Path
     name: str  # unique in the project: the file name, or folder_name when two folders hold the same name
     time_s: float | None  # POSIX seconds by the camera's clock, None without EXIF time
+    damage: str | None = None  # why the file is not a whole image (then it is left out), None when it is
 
 
 def exiftool_helper() -> Any:
@@ -82,6 +91,37 @@ def parse_exif_time(text: str) -> float | None:
     return seconds
 
 
+def jpeg_damage(path: Path) -> str | None:
+    """Why a JPEG file cannot be decoded whole (truncated, not a JPEG), or None when it decodes.
+
+    Pillow refuses a truncated stream unless ``ImageFile.LOAD_TRUNCATED_IMAGES`` is set; this
+    never sets it. ``draft`` asks libjpeg for a 1/8-scale decode: every byte is still read.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as image:
+            if image.format != "JPEG":
+                return f"not a JPEG file (Pillow reads it as {image.format})"
+            image.draft("RGB", (max(1, image.width // 8), max(1, image.height // 8)))
+            image.load()
+    except UnidentifiedImageError:
+        return "not an image file (no JPEG header)"
+    except (OSError, SyntaxError, ValueError) as exc:  # Pillow's decoder errors: truncated, broken
+        return f"the image data is broken ({str(exc).strip() or type(exc).__name__})"
+    return None
+
+
+def _damage(path: Path, tags: dict[str, Any]) -> str | None:
+    """exiftool's error on the file, else (for a JPEG) what decoding it finds."""
+    error = tags.get("ExifTool:Error")
+    if isinstance(error, str) and error:
+        return f"exiftool: {error}"
+    if path.suffix.lower() in JPEG_SUFFIXES:
+        return jpeg_damage(path)
+    return None
+
+
 def _files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
 
@@ -102,8 +142,9 @@ def read_card(folder: Path) -> list[CardImage]:
     import exiftool.exceptions
 
     helper = exiftool_helper()
+    helper.check_execute = False  # exiftool exits 1 when any file has an error; each one's is read below
     try:
-        metadata = helper.get_tags([str(p) for p in files], tags=list(TIME_TAGS))
+        metadata = helper.get_tags([str(p) for p in files], tags=[*TIME_TAGS, *ERROR_TAGS])
     except exiftool.exceptions.ExifToolException as exc:
         raise ExiftoolError(f"exiftool failed: {exc}", source=str(folder)) from exc
     finally:
@@ -114,5 +155,5 @@ def read_card(folder: Path) -> list[CardImage]:
         tags = by_file.get(path.resolve(), {})
         original = tags.get("Composite:SubSecDateTimeOriginal", tags.get("EXIF:DateTimeOriginal"))
         time_s = parse_exif_time(original) if isinstance(original, str) else None
-        images.append(CardImage(path, name, time_s))
+        images.append(CardImage(path, name, time_s, _damage(path, tags)))
     return images

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from dataset.handover import build_dataset
+from dataset.handover import build_dataset, damage_error
 from dataset.report import DatasetReport
 
 __all__ = ["register", "summary_lines"]
@@ -27,6 +27,8 @@ def summary_lines(report: DatasetReport) -> list[str]:
         lines.append(f"  flight {flight.flight}: {flight.matched}/{flight.geotags} by {flight.method}{clock}")
     if report.missing:
         lines.append(f"  no image for {len(report.missing)} geotags: {', '.join(report.missing)}")
+    for damaged in report.damaged:
+        lines.append(f"  left out, not a whole image: {damaged.source}: {damaged.why}")
     if report.extra:
         lines.append(
             f"  {len(report.extra)} image files claimed by no geotag (left out): {', '.join(report.extra)}"
@@ -39,7 +41,10 @@ def _dataset(args: argparse.Namespace) -> int:
     if args.json:
         print(report.model_dump_json(indent=2))
     else:
-        print("\n".join(summary_lines(report)))
+        print("\n".join(summary_lines(report)), flush=True)
+    error = damage_error(report)
+    if error is not None:  # the project holds every other file; the damaged ones are named, exit 2
+        raise error
     return 0
 
 

@@ -25,17 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
-from dataset.card import read_card
+from dataset.card import CardImage, read_card
 from dataset.colmap import priors_lines, write_colmap_database
 from dataset.journal import read_geotags, read_run_survey
 from dataset.matching import MatchResult, match_images
 from dataset.odm import geo_txt_lines, image_groups_lines
-from dataset.report import DatasetReport, FlightMatch, ImageMatch
+from dataset.report import DamagedImage, DatasetReport, FlightMatch, ImageMatch
 from dataset.tags import write_tags
 from missions.errors import InputError, SurveyFileError
 from missions.geotag import Geotag
 
-__all__ = ["DEFAULT_ACCURACY_M", "build_dataset", "check_output_dir"]
+__all__ = ["DEFAULT_ACCURACY_M", "build_dataset", "check_output_dir", "damage_error"]
 
 DEFAULT_ACCURACY_M = 2.0  # GNSS accuracy when the run's survey gives none
 REPORT_NAME = "dataset.json"
@@ -87,7 +87,12 @@ def _write_project(work: Path, result: MatchResult, run_dir: Path) -> int:
 
 
 def _report(
-    run_dir: Path, images_dir: Path, out: Path, result: MatchResult, priors: int, total: int
+    run_dir: Path,
+    images_dir: Path,
+    out: Path,
+    result: MatchResult,
+    priors: int,
+    card: list[CardImage],
 ) -> DatasetReport:
     matches = [
         ImageMatch(
@@ -106,12 +111,13 @@ def _report(
         images_dir=str(images_dir),
         out=str(out),
         geotags=len(result.matches) + len(result.missing),
-        images=total,
+        images=len(card),
         matched=len(matches),
         by_file_url=sum(m.method == "file_url" for m in matches),
         by_time=sum(m.method == "time" for m in matches),
         missing=[t.photo_id for t in result.missing],
         extra=[img.name for img in result.extra],
+        damaged=_damaged(card),
         flights=[
             FlightMatch(
                 flight=c.flight,
@@ -130,12 +136,35 @@ def _report(
     )
 
 
+def _damaged(card: list[CardImage]) -> list[DamagedImage]:
+    return [DamagedImage(source=str(img.path), why=img.damage) for img in card if img.damage]
+
+
+def _damaged_line(damaged: list[DamagedImage], matched: int, out: Path | None) -> InputError:
+    """One line: the first damaged file and why, how many in all, and what became of the others."""
+    more = f" (and {len(damaged) - 1} more, listed in dataset.json)" if len(damaged) > 1 else ""
+    rest = (
+        f"; left out, the other files tied to {matched} geotags in {out}"
+        if out is not None
+        else "; no image file on the card is whole, nothing written"
+    )
+    return InputError(f"not a whole image: {damaged[0].why}{more}{rest}", source=damaged[0].source)
+
+
+def damage_error(report: DatasetReport) -> InputError | None:
+    """The error to exit with after a project was written without the card's damaged files, else None."""
+    return _damaged_line(report.damaged, report.matched, Path(report.out)) if report.damaged else None
+
+
 def build_dataset(run_dir: Path, images_dir: Path, out: Path) -> DatasetReport:
     """Match, tag and write the project (module docstring); InputError for bad input, before writing."""
     check_output_dir(out)
     tags = read_geotags(run_dir)
     card = read_card(images_dir)
-    result = match_images(tags, card)
+    usable = [img for img in card if img.damage is None]
+    if not usable:
+        raise _damaged_line(_damaged(card), 0, None)
+    result = match_images(tags, usable)
     if not result.matches:
         raise InputError(
             f"no image matched any of the run's {len(tags)} geotags (by file name or by time)",
@@ -146,7 +175,7 @@ def build_dataset(run_dir: Path, images_dir: Path, out: Path) -> DatasetReport:
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
     try:
         priors = _write_project(work, result, run_dir)
-        report = _report(run_dir, images_dir, work, result, priors, len(card))
+        report = _report(run_dir, images_dir, work, result, priors, card)
         report = report.model_copy(update={"out": str(out)})
         (work / REPORT_NAME).write_text(report.model_dump_json(indent=2) + "\n", encoding="utf-8")
         check_output_dir(out)  # still new or empty: nobody wrote there meanwhile

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-__all__ = ["DatasetReport", "FlightMatch", "ImageMatch"]
+__all__ = ["DamagedImage", "DatasetReport", "FlightMatch", "ImageMatch"]
 
 
 class _Frozen(BaseModel):
@@ -20,6 +20,13 @@ class ImageMatch(_Frozen):
     source: str = Field(description="the file on the card")
     method: str = Field(description="file_url (the camera's name) or time (EXIF time with the solved offset)")
     residual_s: float | None = Field(description="geotag time - corrected image time (time matches)")
+
+
+class DamagedImage(_Frozen):
+    """A card file that is not a whole image (empty, truncated, not an image): left out, named."""
+
+    source: str = Field(description="the file on the card")
+    why: str = Field(description="exiftool's error on it, or what decoding it found")
 
 
 class FlightMatch(_Frozen):
@@ -47,6 +54,9 @@ class DatasetReport(_Frozen):
     by_time: int
     missing: list[str] = Field(description="photo ids whose image was not found")
     extra: list[str] = Field(description="card files no geotag claims (re-takes, test shots)")
+    damaged: list[DamagedImage] = Field(
+        default_factory=list, description="card files left out as not whole images (the command exits 2)"
+    )
     flights: list[FlightMatch]
     matches: list[ImageMatch]
     pose_priors: int = Field(description="position priors written into the COLMAP database")

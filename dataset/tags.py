@@ -57,8 +57,11 @@ def write_tags(pairs: Sequence[tuple[Path, Geotag]]) -> None:
     helper = exiftool_helper()
     try:
         for path, tag in pairs:
-            helper.set_tags([str(path)], geotag_fields(tag), params=["-overwrite_original"])
-    except exiftool.exceptions.ExifToolException as exc:
-        raise ExiftoolError(f"exiftool could not write the tags: {exc}") from exc
+            try:
+                helper.set_tags([str(path)], geotag_fields(tag), params=["-overwrite_original"])
+            except exiftool.exceptions.ExifToolException as exc:
+                said = (getattr(exc, "stderr", "") or "").strip().splitlines()
+                why = said[0] if said else str(exc)
+                raise ExiftoolError(f"exiftool could not write the tags: {why}", source=str(path)) from exc
     finally:
         helper.terminate()

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 from conftest import FlownRun, journal_rows, run_dataset, write_card
 
 CLOCK_OFFSET_S = 7.4  # the camera's clock runs this far ahead of UTC (several seconds, as the issue asks)
@@ -227,6 +228,54 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(flown: FlownRun, tmp_p
     _one_line_exit_2(run_dataset(flown.run_dir, card, "-o", out), "not an empty folder")
     assert [p.name for p in out.iterdir()] == ["keep.txt"] and (out / "keep.txt").read_text() == "mine"
     shutil.rmtree(out)
+
+
+def test_damaged_jpegs_are_named_exit_2_and_every_other_file_is_tied(flown: FlownRun, tmp_path: Path) -> None:
+    """A truncated JPEG, one whose header is overwritten and an empty one: left out and named; the rest tied."""
+    records = _records(flown)
+    card = write_card(tmp_path / "card", {c.file: c.utc_s + CLOCK_OFFSET_S for c in flown.captures})
+    names = [str(r["file_name"]) for r in records]
+    truncated, garbled, empty = sorted(names[1:4])  # the error line names the first on the card's order
+    whole = (card / truncated).read_bytes()
+    (card / truncated).write_bytes(whole[: len(whole) * 3 // 5])  # cut in the image data: EXIF still readable
+    garbage = bytearray((card / garbled).read_bytes())
+    garbage[:64] = bytes(range(64))  # no JPEG start-of-image marker
+    (card / garbled).write_bytes(bytes(garbage))
+    (card / empty).write_bytes(b"")
+    before = _digest(card)
+    out = tmp_path / "project"
+    done = run_dataset(flown.run_dir, card, "-o", out)
+    _one_line_exit_2(done, str(card / truncated))
+    assert "truncated" in done.stderr and "2 more" in done.stderr, done.stderr
+    assert _digest(card) == before  # the card is only read, its damaged files too
+    report = json.loads((out / "dataset.json").read_text(encoding="utf-8"))
+    assert {Path(d["source"]).name for d in report["damaged"]} == {truncated, garbled, empty}
+    lost = {str(r["photo_id"]) for r in records if r["file_name"] in (truncated, garbled, empty)}
+    assert set(report["missing"]) == lost
+    assert report["matched"] == len(records) - 3
+    assert sorted(p.name for p in (out / "images").iterdir()) == sorted(set(names) - {truncated, garbled, empty})
+    copies = sorted((out / "images").iterdir())
+    for image in copies:  # every copy whole
+        with Image.open(image) as decoded:
+            decoded.load()
+    import exiftool
+
+    with exiftool.ExifToolHelper() as et:  # and tied: its geotag inside, read by exiftool
+        tags = et.get_tags([str(p) for p in copies], tags=["EXIF:GPSLatitude"])
+    assert all(isinstance(t.get("EXIF:GPSLatitude"), float) for t in tags) and len(tags) == len(copies)
+    geo_names = [line.split()[0] for line in (out / "geo.txt").read_text(encoding="utf-8").splitlines()[1:]]
+    assert sorted(geo_names) == sorted(p.name for p in (out / "images").iterdir())
+    assert "left out, not a whole image" in done.stdout
+
+
+def test_a_card_of_only_damaged_files_writes_nothing(flown: FlownRun, tmp_path: Path) -> None:
+    card = tmp_path / "card"
+    card.mkdir()
+    (card / "DSC_0001.JPG").write_bytes(b"")
+    (card / "DSC_0002.JPG").write_bytes(b"\xff\xd8\xff\xe0" + bytes(200))
+    out = tmp_path / "project"
+    _one_line_exit_2(run_dataset(flown.run_dir, card, "-o", out), str(card / "DSC_0001.JPG"))
+    assert not out.exists()
 
 
 def test_the_reconstruction_check_reads_the_flown_poses(flown: FlownRun) -> None:
