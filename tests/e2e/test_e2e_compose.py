@@ -242,7 +242,7 @@ def test_default_home_is_the_demo_sites_take_off(compose: dict[str, Any]) -> Non
     The executor refuses a take-off point farther than its tolerance from the vehicle, so a
     survey of the default site dropped into ./missions must fly without setting any variable.
     """
-    from archcapture.demo import resolve_site
+    from archcapture.demo_plan import resolve_site
     from executor.preflight import TAKEOFF_TOLERANCE_M
     from missions.geodesy import distance_m
     from planning import plan_survey

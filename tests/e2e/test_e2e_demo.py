@@ -227,7 +227,7 @@ def test_a_non_empty_out_folder_is_refused(tmp_path: Path) -> None:
 
 def test_demo_limits_give_several_flights_for_a_one_battery_site() -> None:
     """A site that one battery and one upload would fly still shows swaps, with real endurance."""
-    from archcapture.demo import choose_drone_limits
+    from archcapture.demo_plan import choose_drone_limits
     from missions.split import split_survey
     from planning import plan_survey
     from planning.scene import load_scene

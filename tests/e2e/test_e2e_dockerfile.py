@@ -20,7 +20,7 @@ import pytest
 from e2e_helpers import REPO, dotenv, interpolate, load_compose
 
 from archcapture.cli import build_parser
-from archcapture.demo import find_sites_dir
+from archcapture.demo_plan import find_sites_dir
 
 Instruction = tuple[str, str]
 
