@@ -36,7 +36,7 @@ COMMAND_MODULES = (
 
 def _write_view(planned: Any) -> None:
     """``plan``'s hook: the planner's scene and 3-D check, as the viewer's types, to the 3-D view."""
-    from viewer.inputs import Coverage, ViewInput
+    from viewer.inputs import Coverage, Unobservable, ViewInput
     from viewer.view import write_planned_view
 
     scene, check = planned.scene, planned.check
@@ -46,6 +46,11 @@ def _write_view(planned: Any) -> None:
         for c in (check, planned.roof_check)
         if c is not None and c.centres is not None and c.normals is not None and len(c.views)
     )
+    unobservable = tuple(
+        Unobservable(c.hidden_centres, c.hidden_normals)
+        for c in (check,)
+        if c is not None and c.hidden_centres is not None and c.hidden_normals is not None
+    )
     view = ViewInput(
         planned.survey,
         building=scene.levels,
@@ -53,6 +58,7 @@ def _write_view(planned: Any) -> None:
         building_mesh=scene.building_mesh,
         site_mesh=scene.site_mesh,
         coverage=coverage,
+        unobservable=unobservable,
     )
     write_planned_view(view, planned.out)
 

@@ -95,6 +95,8 @@ class Evaluation:
     observable_fraction: float = 1.0  # observable share of all wall area
     centres: FloatArray | None = None  # (N, 3) the patches counted, for pictures and the 3-D view
     normals: FloatArray | None = None  # (N, 3)
+    hidden_centres: FloatArray | None = None  # (M, 3) unobservable patches, not counted (the 3-D view)
+    hidden_normals: FloatArray | None = None  # (M, 3)
 
     def fraction(self, k: int) -> float:
         """Wall area fraction seen by at least ``k`` photos."""
@@ -298,6 +300,8 @@ class CheckScene:
     normals: FloatArray  # (N, 3) their outward normals
     areas: FloatArray  # (N,) their areas (m2)
     all_area_m2: float  # all wall area, observable or not
+    hidden_centres: FloatArray | None = None  # (M, 3) the unobservable patches (no safe place sees them)
+    hidden_normals: FloatArray | None = None  # (M, 3), for the 3-D view's marks
 
 
 def check_scene(scene: Scene, *, mesh: trimesh.Trimesh | None = None) -> CheckScene:
@@ -311,6 +315,8 @@ def check_scene(scene: Scene, *, mesh: trimesh.Trimesh | None = None) -> CheckSc
         normals[seeable],
         areas[seeable],
         float(areas.sum()),
+        centres[~seeable],
+        normals[~seeable],
     )
 
 
@@ -397,6 +403,8 @@ def evaluate_photos(
         float(areas.sum()) / max(check.all_area_m2, 1e-9),
         centres,
         normals,
+        check.hidden_centres,
+        check.hidden_normals,
     )
 
 

@@ -103,6 +103,7 @@ function buildPanel(meta) {
   legend.innerHTML = (state.groups.coverage ? '<b>coverage</b><br>' : '') + (state.groups.coverage ? meta.coverage_legend : []).map(([v, c]) =>
     `<span class="swatch" style="background:${c}"></span>${v === k ? '&ge; ' + k : v} photo${v === 1 ? '' : 's'}`)
     .join('<br>')
+    + (meta.unobservable_colour ? `<br><span class="swatch" style="background:${meta.unobservable_colour}"></span>no safe place sees it` : '')
     + (meta.error_scale_m ? `${state.groups.coverage ? '<br>' : ''}<b>photos taken</b><br>error 0 &rarr; ${meta.error_scale_m} m: green &rarr; red` : '')
     + '<br><i>transit legs dashed</i>';
 }
@@ -137,19 +138,29 @@ function pickAt(clientX, clientY, nodes) {
   return null;
 }
 
+// The whole site on opening: the bounding sphere of the building, the flight paths, the levels,
+// the photos and the take-off point, at the distance where that sphere fits the narrower of the
+// two fields of view (with a margin), looked at from the south-east and above.
+const FRAMED = ['building', 'coverage', 'flights', 'levels', 'frusta', 'takeoff', 'flown', 'taken'];
+const FRAME_MARGIN = 1.15;
+
 function frame(root) {
-  const target = state.groups.building || root;
-  const box = new THREE.Box3().setFromObject(target);
-  const all = new THREE.Box3().setFromObject(state.groups.frusta || root);
-  box.union(all);
-  const centre = box.getCenter(new THREE.Vector3());
-  const size = box.getSize(new THREE.Vector3()).length();
-  camera.position.copy(centre).add(new THREE.Vector3(0.5, 0.42, 0.68).multiplyScalar(size * 1.05));
-  camera.near = size / 500;
-  camera.far = size * 20;
+  const box = new THREE.Box3();
+  for (const g of FRAMED) if (state.groups[g]) box.union(new THREE.Box3().setFromObject(state.groups[g]));
+  if (box.isEmpty()) box.setFromObject(root);
+  const sphere = box.getBoundingSphere(new THREE.Sphere());
+  const radius = Math.max(sphere.radius, 1);
+  const vfov = THREE.MathUtils.degToRad(camera.fov);
+  const hfov = 2 * Math.atan(Math.tan(vfov / 2) * camera.aspect);
+  const distance = FRAME_MARGIN * radius / Math.sin(Math.min(vfov, hfov) / 2);
+  const direction = new THREE.Vector3(0.5, 0.42, 0.68).normalize();
+  camera.position.copy(sphere.center).addScaledVector(direction, distance);
+  camera.near = Math.max(distance - 4 * radius, distance / 1000);
+  camera.far = distance + 20 * radius;
   camera.updateProjectionMatrix();
-  controls.target.copy(centre);
+  controls.target.copy(sphere.center);
   controls.update();
+  state.framed = { centre: sphere.center.toArray(), radius, distance };
 }
 
 function prepare(root) {
@@ -190,6 +201,12 @@ function onLoad(gltf) {
     const box = new THREE.Box3().setFromObject(obj);
     if (!box.isEmpty()) box.getCenter(p);
     p.project(camera);
+    const rect = renderer.domElement.getBoundingClientRect();
+    return [rect.left + (p.x + 1) / 2 * rect.width, rect.top + (1 - p.y) / 2 * rect.height];
+  };
+  state.screenOfLocal = (east, north, up) => {  // for tests: where a survey-local ENU point is drawn
+    const enu = root.getObjectByName('archcapture') || root;  // the node that turns ENU into y-up
+    const p = enu.localToWorld(new THREE.Vector3(east, north, up)).project(camera);
     const rect = renderer.domElement.getBoundingClientRect();
     return [rect.left + (p.x + 1) / 2 * rect.width, rect.top + (1 - p.y) / 2 * rect.height];
   };

@@ -5,7 +5,8 @@ Node tree (names are what the page, the tests and a Blender user see)::
     archcapture              ENU -> glTF's y-up (x east, y up, z south)
     ├── building             building-NN: the levels (or the building mesh), semi-transparent
     ├── obstacles            obstacle-NN and site-mesh, semi-transparent
-    ├── coverage             coverage-walls (and coverage-roof): patches coloured by photo count
+    ├── coverage             coverage-walls (and coverage-roof): patches coloured by photo count;
+    │                        coverage-unobservable: wall no safe place sees, purple
     ├── levels               level-<mission>: each mission's safe path at its altitude
     ├── flights              flight-NN (survey legs, solid) and flight-NN-transit (dashed)
     ├── frusta               photo-<item id>: one small camera frustum per photo, pointing where it looks
@@ -32,7 +33,7 @@ from trimesh.visual.material import PBRMaterial
 
 from missions.model import Flight, FlightItem, FlightItemKind, ItemKind, Survey
 from missions.split import split_survey
-from viewer.inputs import Coverage, FloatArray, Solid, ViewInput
+from viewer.inputs import Coverage, FloatArray, Solid, Unobservable, ViewInput
 
 __all__ = [
     "FLIGHT_COLOURS",
@@ -55,6 +56,7 @@ ENU_TO_GLTF = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, -1.0, 0, 0], [0, 0, 
 FRUSTUM_DEPTH_M = 1.2  # small enough not to hide the wall, big enough to see where it looks
 DASH_M, GAP_M = 1.0, 0.7  # transit legs drawn dashed
 PATCH_LIFT_M = 0.06  # coverage quads stand off the wall so they do not flicker against it
+UNOBSERVABLE_RGB = (142, 68, 173)  # purple: wall no safe place can see (red is wall no photo saw)
 PATCH_FILL = 0.9  # quad side as a fraction of the patch size: a thin gap shows the grid
 # tab10, so flights match the matplotlib pictures' colour order
 FLIGHT_COLOURS = (
@@ -220,24 +222,33 @@ def vertex_painted(mesh: trimesh.Trimesh, srgb: np.ndarray) -> trimesh.Trimesh:
     return mesh
 
 
-def _coverage_mesh(cov: Coverage) -> trimesh.Trimesh:
-    n = np.asarray(cov.normals, float)
-    c = np.asarray(cov.centres, float) + PATCH_LIFT_M * n
+def _patch_mesh(centres: FloatArray, normals: FloatArray, size_m: float, srgb: np.ndarray) -> trimesh.Trimesh:
+    """One quad per patch, lifted off its wall along the normal, each painted its own colour."""
+    n = np.asarray(normals, float)
+    c = np.asarray(centres, float) + PATCH_LIFT_M * n
     vertical = np.abs(n[:, 2]) < 0.7
     tangent = np.where(
         vertical[:, None], np.stack([-n[:, 1], n[:, 0], np.zeros(len(n))], axis=1), [1.0, 0, 0]
     )
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1), 1e-9)[:, None]
     up = np.cross(n, tangent)
-    half = 0.5 * PATCH_FILL * cov.patch_size_m
+    half = 0.5 * PATCH_FILL * size_m
     corners = [c - half * tangent - half * up, c + half * tangent - half * up]
     corners += [c + half * tangent + half * up, c - half * tangent + half * up]
     verts = np.stack(corners, axis=1).reshape(-1, 3)
     base = 4 * np.arange(len(c))[:, None]
     faces = np.vstack([base + np.array([0, 1, 2]), base + np.array([0, 2, 3])])
     mesh = trimesh.Trimesh(verts, faces, process=False)
-    return vertex_painted(mesh, np.repeat(coverage_colours(cov.views, cov.k), 4, axis=0))
-    return mesh
+    return vertex_painted(mesh, np.repeat(srgb, 4, axis=0))
+
+
+def _coverage_mesh(cov: Coverage) -> trimesh.Trimesh:
+    return _patch_mesh(cov.centres, cov.normals, cov.patch_size_m, coverage_colours(cov.views, cov.k))
+
+
+def _unobservable_mesh(patches: Unobservable) -> trimesh.Trimesh:
+    colours = np.tile([*UNOBSERVABLE_RGB, 255], (len(patches.centres), 1)).astype(np.uint8)
+    return _patch_mesh(patches.centres, patches.normals, patches.patch_size_m, colours)
 
 
 class _Builder:
@@ -381,6 +392,10 @@ def build_scene(view: ViewInput) -> trimesh.Scene:
     for cov in view.coverage:
         kind = "roof" if len(cov.normals) and float(np.mean(np.abs(cov.normals[:, 2]))) > 0.7 else "walls"
         b.add("coverage", f"coverage-{kind}", _coverage_mesh(cov), k=cov.k, patches=len(cov.views))
+    hidden = [u for u in view.unobservable if len(u.centres)]
+    for i, patches in enumerate(hidden, 1):
+        name = "coverage-unobservable" if len(hidden) == 1 else f"coverage-unobservable-{i:02d}"
+        b.add("coverage", name, _unobservable_mesh(patches), patches=len(patches.centres))
     _paths(b, survey, flights)
     _frusta(b, survey, flights)
     _site_marks(b, survey)
@@ -395,6 +410,7 @@ def build_scene(view: ViewInput) -> trimesh.Scene:
             [int(v), "#" + "".join(f"{int(c):02x}" for c in rgba[:3])]
             for v, rgba in zip(range(k + 1), coverage_colours(range(k + 1), k), strict=True)
         ],
+        "unobservable_colour": "#" + "".join(f"{c:02x}" for c in UNOBSERVABLE_RGB) if hidden else None,
         "nodes": b.info,
     }
     return b.scene

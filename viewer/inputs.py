@@ -15,7 +15,7 @@ import trimesh
 from missions.model import Survey
 from missions.site import SitePart
 
-__all__ = ["Coverage", "Solid", "ViewInput"]
+__all__ = ["Coverage", "Solid", "Unobservable", "ViewInput"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -35,6 +35,19 @@ class Coverage:
 
 
 @dataclass(frozen=True)
+class Unobservable:
+    """Wall patches no safe place can see (the planner's bound: no camera fits in front of them).
+
+    They are not counted in the coverage (a light well, a notch, a slot); the view marks them
+    in their own colour so they are not mistaken for wall the plan merely missed.
+    """
+
+    centres: FloatArray  # (M, 3) local metres
+    normals: FloatArray  # (M, 3) unit outward normals
+    patch_size_m: float = 1.0
+
+
+@dataclass(frozen=True)
 class ViewInput:
     """Everything one planned survey's 3-D view shows."""
 
@@ -44,3 +57,4 @@ class ViewInput:
     building_mesh: trimesh.Trimesh | None = None
     site_mesh: trimesh.Trimesh | None = None
     coverage: tuple[Coverage, ...] = field(default=())
+    unobservable: tuple[Unobservable, ...] = field(default=())

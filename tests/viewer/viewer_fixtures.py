@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 BOX = REPO / "examples" / "sites" / "synthetic-box" / "site.yaml"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"]
 
 
 def run_cli(*args: str, timeout: float = 180) -> subprocess.CompletedProcess[str]:
@@ -29,3 +33,14 @@ def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
     result = run_cli("plan", str(BOX), "-o", str(out), "--no-progress")
     assert result.returncode == 0, result.stderr
     return out
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[object]:
+    assert Path(CHROMIUM).exists(), "chromium is not installed: run 'make chromium' (make test does)"
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        yield b
+        b.close()
