@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: demo test install mosquitto chromium exiftool osmesa bench clean
+.PHONY: demo test install mosquitto chromium exiftool egl bench clean
 
 $(STAMP): pyproject.toml
 	@# a fresh Debian has python3 without venv/ensurepip (package python3-venv)
@@ -16,9 +16,6 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
-	# pyrender pins PyOpenGL 3.1.0, whose OSMesa binding lacks OSMesaCreateContextAttribs: the
-	# offscreen renderer needs >= 3.1.5 (pip notes the pin conflict and installs it all the same)
-	$(BIN)/python -m pip install --quiet "PyOpenGL==3.1.10"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -41,16 +38,17 @@ exiftool:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libimage-exiftool-perl; }
 
-# The reconstruction check renders offscreen with pyrender on Mesa's OSMesa (CPU, no display).
-osmesa:
-	@ldconfig -p 2>/dev/null | grep -q libOSMesa.so || { \
+# The reconstruction check renders offscreen with moderngl on a headless EGL context: Mesa's EGL
+# and its llvmpipe driver run it on the CPU, no display (libGL.so.1 comes with libgl1, a dependency).
+egl:
+	@{ ldconfig -p 2>/dev/null | grep -q libEGL_mesa.so && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; } || { \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libosmesa6; }
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri; }
 
 demo: $(STAMP)
 	$(BIN)/archcapture demo $(DEMO_ARGS)
 
-test: $(STAMP) mosquitto chromium exiftool osmesa
+test: $(STAMP) mosquitto chromium exiftool egl
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: $(STAMP)

@@ -2,14 +2,17 @@
 
 * **registered**: photos in any aligned model / photos taken; the models' sizes say whether
   the survey came out as one piece (a roof grid that never joins the walls makes two).
-* **camera error**: distance of each registered camera centre, after the model's similarity
-  alignment to the geotags, from where the photo was really taken.
+* **camera error**: distance of each registered camera centre from where the photo was really
+  taken, after the model is registered to the true camera positions (the shape's error), and the
+  georeferencing error, after its alignment to the priors (what a user without ground control
+  gets: the priors' error shows here).
 * **accuracy** (the paper's measure): distance of each reconstructed point of the building
   (inside its bounding box grown by ``ACCURACY_MARGIN_M``) to the nearest true surface of the
-  scene; mean, RMS and 95th percentile, plus robust figures (the median, and the RMS over points
+  scene; mean, RMS, 90th and 95th percentile, plus robust figures (the median, and the RMS over points
   seen in at least 3 photos), because a few two-view points far off drive the RMS.
 * **completeness**: the share of wall and roof samples (every 0.25 m, see ``reconstruction.truth``)
-  with a reconstructed point within ``COMPLETENESS_TOLERANCE_M``, per level and overall; and
+  with a reconstructed point within each of ``COMPLETENESS_TOLERANCES_M`` (0.05 / 0.1 / 0.2 /
+  0.5 m, the thresholds of UrbanScene3D-style benchmarks), walls, roofs and all, per level; and
   the mean distance from the samples to the nearest reconstructed point (the other side of the
   Hausdorff distance: what is *missing* counts here, which point accuracy alone never shows;
   a sample farther than ``SURFACE_DISTANCE_CAP_M`` counts as that far).
@@ -30,6 +33,7 @@ from reconstruction.truth import GroundTruth
 
 __all__ = [
     "ACCURACY_MARGIN_M",
+    "COMPLETENESS_TOLERANCES_M",
     "COMPLETENESS_TOLERANCE_M",
     "SURFACE_DISTANCE_CAP_M",
     "Accuracy",
@@ -41,7 +45,8 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
-COMPLETENESS_TOLERANCE_M = 0.2  # the issue's tolerance: a sample is reached by a point this close
+COMPLETENESS_TOLERANCE_M = 0.2  # the headline tolerance: a sample is reached by a point this close
+COMPLETENESS_TOLERANCES_M = (0.05, 0.1, 0.2, 0.5)
 ACCURACY_MARGIN_M = 1.0  # points this far outside the building's box are not the building's
 MIN_TRACK_ROBUST = 3
 SURFACE_DISTANCE_CAP_M = 5.0  # a surface with no point near it counts this far, so one gap cannot dominate
@@ -54,6 +59,7 @@ class Accuracy:
     points: int
     mean_m: float
     rms_m: float
+    p90_m: float
     p95_m: float
     median_m: float
     rms_3view_m: float
@@ -62,8 +68,10 @@ class Accuracy:
 
 @dataclass(frozen=True)
 class Completeness:
-    """Shares of wall and roof samples reached, overall and per level (NaN where a level has none)."""
+    """Shares of wall and roof samples reached within ``tolerance_m``, overall and per level (NaN
+    where a level has none)."""
 
+    tolerance_m: float
     overall: float
     wall: float
     roof: float
@@ -72,13 +80,19 @@ class Completeness:
     surface_distance_mean_m: float  # samples to the nearest point, capped at SURFACE_DISTANCE_CAP_M
 
 
-def camera_errors(models: Sequence[SfmModel], truth_positions: dict[str, FloatArray]) -> FloatArray:
-    """Distance of every registered, aligned camera centre from its true position."""
-    errors = [
-        np.linalg.norm(m.camera_centres - np.array([truth_positions[n] for n in m.image_names]), axis=1)
-        for m in models
-        if m.aligned and m.image_names
-    ]
+def camera_errors(
+    models: Sequence[SfmModel], truth_positions: dict[str, FloatArray], *, georeferenced: bool = False
+) -> FloatArray:
+    """Distance of every registered, aligned camera centre from its true position (``georeferenced``:
+    in the frame the priors gave, where that alignment worked)."""
+    errors = []
+    for m in models:
+        if not (m.aligned and m.image_names):
+            continue
+        centres = m.georeferenced_centres if georeferenced else m.camera_centres
+        true = np.array([truth_positions[n] for n in m.image_names])
+        distance = np.linalg.norm(centres - true, axis=1)
+        errors.append(distance[np.isfinite(distance)])
     return np.concatenate(errors) if errors else np.zeros(0)
 
 
@@ -89,12 +103,14 @@ def _aligned_points(models: Sequence[SfmModel]) -> tuple[FloatArray, npt.NDArray
     return np.concatenate([m.points for m in aligned]), np.concatenate([m.track_lengths for m in aligned])
 
 
-def _nan_stats(values: FloatArray) -> tuple[float, float, float, float]:
+def _nan_stats(values: FloatArray) -> tuple[float, float, float, float, float]:
+    """Mean, RMS, p90, p95 and median (NaN without values)."""
     if len(values) == 0:
-        return (float("nan"),) * 4
+        return (float("nan"),) * 5
     return (
         float(values.mean()),
         float(np.sqrt((values**2).mean())),
+        float(np.percentile(values, 90)),
         float(np.percentile(values, 95)),
         float(np.median(values)),
     )
@@ -111,10 +127,10 @@ def accuracy(models: Sequence[SfmModel], truth: GroundTruth) -> Accuracy:
         distance = np.asarray(distance, dtype=float)
     else:
         distance = np.zeros(0)
-    mean, rms, p95, median = _nan_stats(distance)
+    mean, rms, p90, p95, median = _nan_stats(distance)
     robust = distance[tracks >= MIN_TRACK_ROBUST]
     rms3 = float(np.sqrt((robust**2).mean())) if len(robust) else float("nan")
-    return Accuracy(len(distance), mean, rms, p95, median, rms3, len(robust))
+    return Accuracy(len(distance), mean, rms, p90, p95, median, rms3, len(robust))
 
 
 def _share(mask: npt.NDArray[np.bool_], reached: npt.NDArray[np.bool_]) -> float:
@@ -123,9 +139,11 @@ def _share(mask: npt.NDArray[np.bool_], reached: npt.NDArray[np.bool_]) -> float
 
 
 def completeness(
-    models: Sequence[SfmModel], truth: GroundTruth, tolerance_m: float = COMPLETENESS_TOLERANCE_M
-) -> Completeness:
-    """Which wall and roof samples have a reconstructed point within ``tolerance_m``."""
+    models: Sequence[SfmModel],
+    truth: GroundTruth,
+    tolerances_m: Sequence[float] = COMPLETENESS_TOLERANCES_M,
+) -> tuple[Completeness, ...]:
+    """Which wall and roof samples have a reconstructed point within each of ``tolerances_m``."""
     samples = truth.samples
     points, _ = _aligned_points(models)
     if len(points):
@@ -133,14 +151,21 @@ def completeness(
         distance = np.minimum(distance, SURFACE_DISTANCE_CAP_M)
     else:
         distance = np.full(len(samples.points), SURFACE_DISTANCE_CAP_M)
-    reached = distance <= tolerance_m
     wall, roof = ~samples.is_roof, samples.is_roof
     levels = range(len(truth.level_names))
-    return Completeness(
-        overall=_share(np.ones_like(reached), reached),
-        wall=_share(wall, reached),
-        roof=_share(roof, reached),
-        per_level_wall=tuple(_share(wall & (samples.level == i), reached) for i in levels),
-        per_level_roof=tuple(_share(roof & (samples.level == i), reached) for i in levels),
-        surface_distance_mean_m=float(distance.mean()) if len(distance) else float("nan"),
-    )
+    mean = float(distance.mean()) if len(distance) else float("nan")
+    out = []
+    for tolerance in tolerances_m:
+        reached = distance <= tolerance
+        out.append(
+            Completeness(
+                tolerance_m=float(tolerance),
+                overall=_share(np.ones_like(reached), reached),
+                wall=_share(wall, reached),
+                roof=_share(roof, reached),
+                per_level_wall=tuple(_share(wall & (samples.level == i), reached) for i in levels),
+                per_level_roof=tuple(_share(roof & (samples.level == i), reached) for i in levels),
+                surface_distance_mean_m=mean,
+            )
+        )
+    return tuple(out)

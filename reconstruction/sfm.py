@@ -8,10 +8,14 @@ The settings are the ones measured fast enough on two shared cores (docs/reconst
   ``SPATIAL_MAX_DISTANCE_M``), never exhaustive: exhaustive grows with the square of the photos;
 * the intrinsics fixed (the photos are rendered with a known pinhole), lighter local and global
   bundle adjustment;
-* the position priors also enter the mapper (``use_prior_position``), so models come out in the
-  local ENU frame and separate models are not merged by a wrong guess.
+* with ``priors="mapper"`` the position priors also enter the mapper (``use_prior_position``,
+  robust loss), as with RTK or a GNSS-aware pipeline; with ``"none"`` the mapper never sees them
+  (they choose the pairs and align the result afterwards), as COLMAP/ODM users without RTK work.
+  One feature extraction and one matching serve every mapping asked for.
 
 Every model the mapper makes is kept: how many there are, and how big, is one of the measures.
+Each is aligned to the priors afterwards (a RANSAC similarity from camera centres, its threshold
+grown with the priors' error).
 """
 
 from __future__ import annotations
@@ -42,7 +46,8 @@ FloatArray = npt.NDArray[np.float64]
 
 SPATIAL_NEIGHBOURS = 10
 SPATIAL_MAX_DISTANCE_M = 40.0
-PRIOR_STDDEV_M = 0.5  # position prior uncertainty given to the mapper (planned or GNSS-tagged poses)
+PRIOR_STDDEV_M = 0.5  # position prior uncertainty given to the mapper when the priors are exact
+ALIGN_MIN_ERROR_M = 1.0  # the alignment's RANSAC threshold at least, else 2.5 sigma of the priors
 
 
 class SfmError(ArchcaptureError):
@@ -60,17 +65,25 @@ class SfmSettings:
     max_distance_m: float = SPATIAL_MAX_DISTANCE_M
     threads: int = max(1, min(2, os.cpu_count() or 1))
     seed: int = 0
+    prior_stddev_m: float = PRIOR_STDDEV_M  # what the mapper is told of the priors' error
 
 
 @dataclass(frozen=True)
 class SfmModel:
-    """One reconstructed model: registered photos with their camera centres, and the sparse points."""
+    """One reconstructed model: registered photos with their camera centres, and the sparse points.
+
+    Two frames: ``georeferenced_centres`` are the camera centres after the similarity to the
+    position priors (what a user without ground control gets); ``camera_centres`` and ``points``
+    are in the frame of the reference positions when given (the true poses: the model registered
+    to the truth before its shape is measured, as benchmarks do), else the priors' frame.
+    """
 
     image_names: tuple[str, ...]
-    camera_centres: FloatArray  # (M, 3), in the frame the model was aligned to
-    points: FloatArray  # (P, 3)
+    camera_centres: FloatArray  # (M, 3), in the measuring frame
+    points: FloatArray  # (P, 3), in the measuring frame
     track_lengths: npt.NDArray[np.int64]  # (P,) views per point
-    aligned: bool  # False: fewer than 3 geotagged photos, left in its own frame
+    aligned: bool  # False: fewer than 3 photos could be aligned, left in its own frame
+    georeferenced_centres: FloatArray  # (M, 3) after alignment to the priors (NaN: that failed)
 
 
 def _pycolmap() -> Any:
@@ -114,7 +127,7 @@ def _match(database: Path, s: SfmSettings) -> None:
     )
 
 
-def _mapper_options(s: SfmSettings) -> Any:
+def _mapper_options(s: SfmSettings, use_priors: bool) -> Any:
     pycolmap = _pycolmap()
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = s.threads
@@ -128,34 +141,52 @@ def _mapper_options(s: SfmSettings) -> Any:
     options.ba_global_frames_ratio = 1.3
     options.ba_global_points_ratio = 1.3
     options.min_model_size = 3
-    options.use_prior_position = True
-    options.use_robust_loss_on_prior_position = True
+    options.use_prior_position = use_priors
+    options.use_robust_loss_on_prior_position = use_priors
     options.extract_colors = False
     return options
 
 
-def _model(reconstruction: Any, names: Sequence[str], positions: FloatArray) -> SfmModel:
-    """Align one pycolmap model to the priors (a similarity from camera centres) and read it out."""
+def _align(reconstruction: Any, by_name: dict[str, FloatArray], max_error_m: float) -> bool:
+    """Move ``reconstruction`` by the RANSAC similarity that best puts its cameras at ``by_name``."""
     pycolmap = _pycolmap()
-    by_name = dict(zip(names, positions, strict=True))
-    registered = [img for img in reconstruction.images.values() if img.has_pose]
-    known = [img.name for img in registered if img.name in by_name]
-    aligned = False
-    if len(known) >= 3:
-        ransac = pycolmap.RANSACOptions()
-        ransac.max_error = 1.0
-        sim = pycolmap.align_reconstruction_to_locations(
-            reconstruction, known, np.array([by_name[n] for n in known]), 3, ransac
-        )
-        if sim is not None:
-            reconstruction.transform(sim)
-            aligned = True
+    known = [img.name for img in reconstruction.images.values() if img.has_pose and img.name in by_name]
+    if len(known) < 3:
+        return False
+    ransac = pycolmap.RANSACOptions()
+    ransac.max_error = max_error_m
+    sim = pycolmap.align_reconstruction_to_locations(
+        reconstruction, known, np.array([by_name[n] for n in known]), 3, ransac
+    )
+    if sim is None:
+        return False
+    reconstruction.transform(sim)
+    return True
+
+
+def _centres(reconstruction: Any) -> FloatArray:
     images = [img for img in reconstruction.images.values() if img.has_pose]
-    centres = np.array([img.projection_center() for img in images], dtype=float).reshape(-1, 3)
+    return np.array([img.projection_center() for img in images], dtype=float).reshape(-1, 3)
+
+
+def _model(
+    reconstruction: Any,
+    names: Sequence[str],
+    positions: FloatArray,
+    max_error_m: float,
+    reference: FloatArray | None,
+) -> SfmModel:
+    """Align one pycolmap model to the priors, then (for measuring) to the reference, and read it out."""
+    geo = _align(reconstruction, dict(zip(names, positions, strict=True)), max_error_m)
+    geo_centres = _centres(reconstruction) if geo else np.full((len(_centres(reconstruction)), 3), np.nan)
+    aligned = geo
+    if reference is not None:
+        aligned = _align(reconstruction, dict(zip(names, reference, strict=True)), ALIGN_MIN_ERROR_M) or geo
+    images = [img for img in reconstruction.images.values() if img.has_pose]
     points = reconstruction.points3D.values()
     xyz = np.array([p.xyz for p in points], dtype=float).reshape(-1, 3)
     tracks = np.array([p.track.length() for p in points], dtype=np.int64)
-    return SfmModel(tuple(img.name for img in images), centres, xyz, tracks, aligned)
+    return SfmModel(tuple(img.name for img in images), _centres(reconstruction), xyz, tracks, aligned, geo_centres)
 
 
 def run_sfm(
@@ -165,11 +196,17 @@ def run_sfm(
     positions: FloatArray,
     intrinsics: Intrinsics,
     settings: SfmSettings | None = None,
-) -> tuple[list[SfmModel], dict[str, float]]:
-    """Every model pycolmap reconstructs from the photos ``names`` in ``image_dir`` (largest first).
+    *,
+    modes: Sequence[str] = ("mapper",),
+    reference: FloatArray | None = None,
+) -> tuple[dict[str, list[SfmModel]], dict[str, float]]:
+    """Every model pycolmap reconstructs from the photos ``names`` in ``image_dir``, per prior mode.
 
-    ``positions`` (N, 3) are the geotags in the local frame: they pair the photos, anchor the
-    mapper and align each model. Returns the models and the time of each stage in seconds.
+    ``positions`` (N, 3) are the position priors in the local frame: they pair the photos, align
+    each model, and (mode ``mapper``) anchor the mapper. One extraction and matching; one mapping
+    per mode into ``work_dir/sparse-MODE``. ``reference`` (N, 3), the true positions, is only for
+    measuring: each model is registered to it after its alignment to the priors. Returns each mode's models (largest first) and the time
+    of each stage in seconds.
     """
     import time
 
@@ -181,21 +218,28 @@ def run_sfm(
     if database.exists():
         database.unlink()
     times: dict[str, float] = {}
+    found: dict[str, Any] = {}
     try:
         t0 = time.perf_counter()
         _extract(database, image_dir, names, intrinsics, s)
-        write_pose_priors(database, names, positions, PRIOR_STDDEV_M)
+        write_pose_priors(database, names, positions, s.prior_stddev_m)
         times["features_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         _match(database, s)
         times["matching_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        sparse = work_dir / "sparse"
-        sparse.mkdir(exist_ok=True)
-        found = pycolmap.incremental_mapping(str(database), str(image_dir), str(sparse), _mapper_options(s))
-        times["mapping_s"] = time.perf_counter() - t0
+        for mode in modes:
+            t0 = time.perf_counter()
+            sparse = work_dir / f"sparse-{mode}"
+            sparse.mkdir(exist_ok=True)
+            found[mode] = pycolmap.incremental_mapping(
+                str(database), str(image_dir), str(sparse), _mapper_options(s, use_priors=mode == "mapper")
+            )
+            times[f"mapping_{mode}_s"] = time.perf_counter() - t0
     except (RuntimeError, ValueError) as exc:
         raise SfmError(f"pycolmap failed: {exc}", source=str(work_dir)) from exc
-    models = [_model(rec, names, positions) for rec in found.values()]
-    models.sort(key=lambda m: len(m.image_names), reverse=True)
-    return models, times
+    max_error = max(ALIGN_MIN_ERROR_M, 2.5 * s.prior_stddev_m)
+    out: dict[str, list[SfmModel]] = {}
+    for mode, recs in found.items():
+        models = [_model(rec, names, positions, max_error, reference) for rec in recs.values()]
+        out[mode] = sorted(models, key=lambda m: len(m.image_names), reverse=True)
+    return out, times

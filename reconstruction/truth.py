@@ -2,9 +2,15 @@
 
 Built from the site file alone (``missions.site.read_site``), never from the plan, so a plan
 cannot make its own check easier. The scene is the building (level extrusions, or the building
-mesh), every obstacle extruded from its footprint, and a ground square reaching
-``GROUND_MARGIN_M`` past everything. The reconnaissance mesh is left out: it is a stand-in for
-the real site that overlaps the building and the obstacles, and would count their surfaces twice.
+mesh), every obstacle extruded from its footprint, the site's surroundings where it has them, and
+a ground square reaching ``GROUND_MARGIN_M`` past everything.
+
+The surroundings (trees, neighbours, terrain: what occludes and clutters real photos) are the
+reconnaissance mesh or DSM, and the DEM as a height field. A DSM also holds the target itself,
+smeared a cell or more outside its walls; its faces over the target's zone (the footprint grown by
+``planning.sitemodel.smear_m``, the zone the planner treats as the target's own) are dropped, and
+the ring between the walls and the zone's edge is closed by flat ground at the lowest height the
+mesh has round the zone, so the walls stand free and nothing hangs in front of them.
 
 Surface samples lie every ``SAMPLE_SPACING_M`` on each level's exterior walls and roof. A sample
 on a face that another part of the building covers (a party wall, the floor under a set-back
@@ -20,9 +26,11 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 import trimesh
+from shapely.geometry.base import BaseGeometry
 
 from missions.errors import SiteError
-from missions.site import SitePart, read_site
+from missions.site import DemGrid, SiteGeometry, SitePart, read_site
+from planning.sitemodel import smear_m
 
 __all__ = [
     "GROUND_MARGIN_M",
@@ -57,6 +65,7 @@ class GroundTruth:
     building: trimesh.Trimesh
     obstacles: tuple[trimesh.Trimesh, ...]
     ground: trimesh.Trimesh
+    surroundings: tuple[trimesh.Trimesh, ...]  # the reconnaissance mesh (target zone cut out), the DEM
     level_names: tuple[str, ...]
     samples: SurfaceSamples
     building_bounds: FloatArray  # (2, 3) min and max corner
@@ -64,7 +73,7 @@ class GroundTruth:
     @property
     def scene_mesh(self) -> trimesh.Trimesh:
         """Everything a ray or a reconstructed point can meet, as one mesh."""
-        return concatenate([self.building, *self.obstacles, self.ground])
+        return concatenate([self.building, *self.obstacles, *self.surroundings, self.ground])
 
 
 def concatenate(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:
@@ -152,12 +161,74 @@ def _mesh_samples(mesh: trimesh.Trimesh, spacing_m: float) -> SurfaceSamples:
     )
 
 
-def _ground(bounds: FloatArray) -> trimesh.Trimesh:
-    """A flat ground square at z = 0, facing up, reaching past everything."""
+def _ground(bounds: FloatArray, z: float = 0.0) -> trimesh.Trimesh:
+    """A flat ground square at height ``z``, facing up, reaching past everything."""
     (x0, y0, _), (x1, y1, _) = bounds
     m = GROUND_MARGIN_M
-    corners = np.array([[x0 - m, y0 - m, 0], [x1 + m, y0 - m, 0], [x1 + m, y1 + m, 0], [x0 - m, y1 + m, 0]])
+    corners = np.array([[x0 - m, y0 - m, z], [x1 + m, y0 - m, z], [x1 + m, y1 + m, z], [x0 - m, y1 + m, z]])
     return trimesh.Trimesh(corners, np.array([[0, 1, 2], [0, 2, 3]]), process=False)
+
+
+def _flat(region: BaseGeometry, z: float) -> trimesh.Trimesh | None:
+    """``region`` (polygons, holes kept) triangulated at height ``z``, facing up; None when empty."""
+    meshes = []
+    for polygon in getattr(region, "geoms", [region]):
+        if polygon.is_empty or polygon.area < 1e-6:
+            continue
+        vertices, faces = trimesh.creation.triangulate_polygon(polygon)
+        meshes.append(trimesh.Trimesh(np.column_stack([vertices, np.full(len(vertices), z)]), faces))
+    return concatenate(meshes) if meshes else None
+
+
+def _without_target(mesh: trimesh.Trimesh, footprint: BaseGeometry) -> list[trimesh.Trimesh]:
+    """The reconnaissance mesh less its faces over the target's zone, and flat ground filling the zone."""
+    zone = footprint.buffer(smear_m(mesh))
+    centres = mesh.triangles_center
+    inside = shapely.contains_xy(zone, centres[:, 0], centres[:, 1])
+    kept = mesh.submesh([np.flatnonzero(~inside)], append=True) if (~inside).any() else None
+    ring = zone.buffer(2.0).difference(zone)
+    verts = mesh.vertices
+    near = shapely.contains_xy(ring, verts[:, 0], verts[:, 1])
+    base = float(verts[near, 2].min()) if near.any() else float(verts[:, 2].min())
+    out = [m for m in (kept, _flat(zone.difference(footprint.buffer(-0.01)), base)) if m is not None]
+    return [m for m in out if isinstance(m, trimesh.Trimesh) and len(m.faces)]
+
+
+def _dem_mesh(dem: DemGrid) -> trimesh.Trimesh | None:
+    """The DEM's valid cells as a height field (two triangles per square of four valid centres)."""
+    z = np.asarray(dem.z, dtype=float)
+    ny, nx = z.shape
+    if ny < 2 or nx < 2:
+        return None
+    gx, gy = np.meshgrid(dem.x0 + dem.res * np.arange(nx), dem.y0 + dem.res * np.arange(ny))
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), np.nan_to_num(z).ravel()])
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
+    valid = np.isfinite(z)
+    ok = (valid[:-1, :-1] & valid[:-1, 1:] & valid[1:, 1:] & valid[1:, :-1]).ravel()
+    faces = np.vstack([np.column_stack([a.ravel(), b.ravel(), c.ravel()])[ok],
+                       np.column_stack([a.ravel(), c.ravel(), d.ravel()])[ok]])
+    return trimesh.Trimesh(vertices, faces, process=True) if len(faces) else None
+
+
+def _surroundings(geo: SiteGeometry, footprint: BaseGeometry) -> tuple[trimesh.Trimesh, ...]:
+    """What stands round the target beyond the declared obstacles: reconnaissance mesh, DEM."""
+    out: list[trimesh.Trimesh] = []
+    if geo.site_mesh is not None:
+        out += _without_target(geo.site_mesh, footprint)
+    if geo.dem is not None:
+        terrain = _dem_mesh(geo.dem)
+        if terrain is not None:
+            out.append(terrain)
+    return tuple(out)
+
+
+def _footprint(building: trimesh.Trimesh, parts: tuple[SitePart, ...]) -> BaseGeometry:
+    """The target's footprint: its levels' union, or the building mesh's outline from above."""
+    if parts:
+        return shapely.union_all([p.footprint for p in parts])
+    hull = building.vertices[:, :2]
+    return shapely.MultiPoint([tuple(v) for v in hull]).convex_hull
 
 
 def load_truth(site_path: str | Path, *, spacing_m: float = SAMPLE_SPACING_M) -> GroundTruth:
@@ -174,12 +245,16 @@ def load_truth(site_path: str | Path, *, spacing_m: float = SAMPLE_SPACING_M) ->
     else:  # read_site refuses a site without either
         raise SiteError("the site has no building", source=str(site_path))
     obstacles = tuple(_extrude(p) for p in geo.obstacles)
-    everything = concatenate([building, *obstacles])
+    surroundings = _surroundings(geo, _footprint(building, geo.building))
+    everything = concatenate([building, *obstacles, *surroundings])
+    # under the surroundings' terrain where they have one (no two grounds fighting in one place)
+    floor = min(0.0, float(everything.bounds[0][2]) - 0.05) if surroundings else 0.0
     return GroundTruth(
         name=geo.name,
         building=building,
         obstacles=obstacles,
-        ground=_ground(np.asarray(everything.bounds, dtype=float)),
+        ground=_ground(np.asarray(everything.bounds, dtype=float), floor),
+        surroundings=surroundings,
         level_names=names,
         samples=samples,
         building_bounds=np.asarray(building.bounds, dtype=float),
