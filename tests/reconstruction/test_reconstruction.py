@@ -1,14 +1,16 @@
 """The reconstruction check: the ground truth's samples, the renderer's conventions, and the whole chain.
 
-The whole chain (``archcapture reconstruct`` as a subprocess: render with pyrender/OSMesa, SfM
-with pycolmap, measure) runs on a 20-photo survey that the real planner makes of a small box,
-and on a deliberately broken plan of the same box (6 photos, 60 degrees apart): the figures
-asserted are ones the broken plan fails.
+The whole chain (render with moderngl on EGL, SfM with pycolmap, measure) runs in the realistic
+mode on a uniform ring of 48 photos round a small box (the floor it asserts is derived from
+measured runs of that ring, docs/reconstruction.md), on a deliberately broken plan of the same
+box (6 photos, 60 degrees apart) that must fail that floor, and on a run flown by the real
+executor in the simulator, whose truth log gives the true poses.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -20,6 +22,7 @@ import shapely
 from missions.geodesy import LocalFrame
 from missions.model import Camera
 from missions.site import SitePart
+from reconstruction.render import PhotoPose
 
 ORIGIN = (47.397743, 8.545594, 488.0)
 
@@ -90,36 +93,68 @@ def test_the_renderer_looks_where_the_pose_says(tmp_path: Path) -> None:
     assert (
         np.abs(south[10, k.width_px // 2].astype(float) - sky).max() <= 2
     )  # looking away, above the horizon
-    assert (
-        np.abs(down.astype(float) - sky).max(axis=2).min() > 3
-    )  # straight down: nothing but roof and ground
+    # straight down: nothing but roof and ground (a noise texel may match the sky's colour by chance;
+    # a sky in the picture would be a whole region of it)
+    assert (np.abs(down.astype(float) - sky).max(axis=2) <= 3).mean() < 0.001
     assert north.std() > 20  # rich texture for SIFT
 
 
-def test_whole_chain_on_a_20_photo_survey_and_a_broken_plan(tmp_path: Path) -> None:
-    good = plan(tmp_path, k=10)
-    done = run_cli("reconstruct", good, "-o", tmp_path / "rec-good", "--width", "960", "--json")
-    assert done.returncode == 0, done.stderr[-3000:]
-    report = json.loads(done.stdout)
-    assert 18 <= report["photos"] <= 24
-    assert report["registered"] >= 0.9
-    assert max(report["model_sizes"]) >= report["photos"] / 2
-    assert report["camera_error_median_m"] < 0.1  # 10 cm: photos 8 m from the wall
-    assert report["accuracy_median_m"] < 0.03 and report["accuracy_p95_m"] < 0.25
-    assert report["completeness_wall"] > 0.4
-    assert report["completeness_tolerance_m"] == 0.2
-    for key in ("accuracy_mean_m", "accuracy_rms_m", "completeness", "models"):
-        assert key in report
-    assert (tmp_path / "rec-good" / "reconstruction.json").is_file()
-    assert len(list((tmp_path / "rec-good" / "images").glob("*.jpg"))) == report["photos"]
+def ring_poses(radius_m: float = 11.0, per_ring: int = 24) -> list[PhotoPose]:
+    """A uniform survey by hand: two rings round the box's centre (2.5 m and 6 m up), every
+    ``360 / per_ring`` degrees, looking at the centre, the upper ring pitched down more."""
+    poses = []
+    for ring, (z, pitch) in enumerate(((2.5, -5.0), (6.0, -25.0))):
+        for i in range(per_ring):
+            heading = (360.0 * (i + 0.5 * ring) / per_ring) % 360.0
+            a = math.radians(heading)
+            position = np.array([-math.sin(a) * radius_m, -math.cos(a) * radius_m, z])
+            poses.append(PhotoPose(f"r{ring}-{i:02d}.jpg", position, heading, pitch))
+    return poses
 
+
+# The floor: the 48-photo ring (15 degrees apart) measured realistic at 640 px, priors mapper and
+# none, reached 0.926 of the walls within 0.2 m in one model (seed 1; docs/reconstruction.md has
+# every seed); the floor sits below the lowest measured, above what the 6-photo plan reaches.
+# (18 photos per ring, 20 degrees apart, split into 3-4 models in the realistic mode.)
+RING_WALL_FLOOR_02 = 0.8
+RING_WIDTH_PX = 640
+
+
+def test_a_uniform_ring_reconstructs_in_one_model_in_the_realistic_check(tmp_path: Path) -> None:
+    from reconstruction import CheckOptions, load_truth, reconstruct_poses
+
+    truth = load_truth(write_site(tmp_path / "site", k=3))
+    camera = Camera(hfov_deg=73.7, vfov_deg=53.1)
+    report = reconstruct_poses(
+        truth,
+        camera,
+        ring_poses(),
+        tmp_path / "rec",
+        width_px=RING_WIDTH_PX,
+        options=CheckOptions(priors="both", seed=1),
+    )
+    assert report.settings.mode == "realistic" and report.settings.true_poses == "planned+error"
+    assert report.settings.prior_error_median_m > 1.0  # GNSS-like priors, not the poses rendered at
+    assert [r.priors for r in report.results] == ["mapper", "none"]
+    for figures in report.results:
+        assert figures.models == 1 and figures.registered >= 0.95, figures
+        assert figures.at(0.2).walls is not None and figures.at(0.2).walls >= RING_WALL_FLOOR_02, figures
+        assert figures.camera_error_median_m is not None and figures.camera_error_median_m < 0.1
+        # the priors are metres off: aligned to them alone, the cameras are too
+        assert figures.georeference_error_median_m is not None and figures.georeference_error_median_m > 0.3
+    saved = json.loads((tmp_path / "rec" / "reconstruction.json").read_text(encoding="utf-8"))
+    assert [c["tolerance_m"] for c in saved["results"][0]["completeness"]] == [0.05, 0.1, 0.2, 0.5]
+    assert len(list((tmp_path / "rec" / "images").glob("*.jpg"))) == 48
+
+
+def test_a_broken_plan_fails_the_floor(tmp_path: Path) -> None:
     broken = plan(tmp_path, k=3)  # 6 photos round the box: 60 degrees between neighbours
-    done = run_cli("reconstruct", broken, "-o", tmp_path / "rec-broken", "--width", "960", "--json")
+    done = run_cli("reconstruct", broken, "-o", tmp_path / "rec-broken", "--width", str(RING_WIDTH_PX), "--json")
     assert done.returncode == 0, done.stderr[-3000:]
     bad = json.loads(done.stdout)
-    assert bad["photos"] <= 8
-    assert bad["registered"] < 0.9, bad
-    assert bad["completeness_wall"] is None or bad["completeness_wall"] <= 0.4, bad
+    assert bad["photos"] <= 8 and bad["settings"]["mode"] == "realistic"
+    walls = [c["walls"] for c in bad["results"][0]["completeness"] if c["tolerance_m"] == 0.2][0]
+    assert walls is None or walls < RING_WALL_FLOOR_02, bad
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
@@ -149,3 +184,177 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
 def test_width_out_of_range_is_refused(tmp_path: Path, width: int) -> None:
     done = run_cli("reconstruct", tmp_path / "s.json", "-o", tmp_path / "o", "--width", str(width))
     assert done.returncode == 2 and "outside" in done.stderr
+
+
+def test_sunlight_shades_the_walls_by_their_angle_to_the_sun(tmp_path: Path) -> None:
+    """Lambert + ambient: under a sun in the south the south wall is brighter than the north one;
+    with flat light both walls have the same mean (the same texture statistics)."""
+    from reconstruction.render import Lighting, Renderer, intrinsics_for
+    from reconstruction.truth import load_truth
+
+    truth = load_truth(write_site(tmp_path, k=3, width_m=30.0, depth_m=30.0, height_m=20.0))
+    k = intrinsics_for(Camera(hfov_deg=40.0, vfov_deg=30.0), 320)
+    south = PhotoPose("s", np.array([0.0, -25.0, 10.0]), heading_deg=0.0, pitch_deg=0.0)
+    north = PhotoPose("n", np.array([0.0, 25.0, 10.0]), heading_deg=180.0, pitch_deg=0.0)
+    sun = Lighting(azimuth_deg=180.0, elevation_deg=30.0)
+    with Renderer(truth, k, lighting=sun) as renderer:
+        lit, shaded = renderer.render(south).mean(), renderer.render(north).mean()
+    with Renderer(truth, k, lighting=Lighting(sun=False)) as renderer:
+        flat_s, flat_n = renderer.render(south).mean(), renderer.render(north).mean()
+    assert abs(flat_s - flat_n) < 0.1 * flat_s
+    # the north wall gets the ambient share only; the south wall also cos(30 deg) of the sun
+    expected = (sun.ambient + sun.diffuse * math.cos(math.radians(30.0))) / sun.ambient
+    assert lit / shaded == pytest.approx(expected * flat_s / flat_n, rel=0.1)
+
+
+def test_the_window_facade_repeats_at_the_bay_spacing(tmp_path: Path) -> None:
+    """A wall seen square-on with --texture windows: its brightness along a row through the
+    windows repeats every 3 m (the strongest period of the profile), the noise facade does not."""
+    from reconstruction.render import Renderer, intrinsics_for
+    from reconstruction.truth import load_truth
+
+    truth = load_truth(write_site(tmp_path, k=3, width_m=40.0, depth_m=10.0, height_m=9.0))
+    k = intrinsics_for(Camera(hfov_deg=60.0, vfov_deg=40.0), 640)
+    distance = 15.0
+    pose = PhotoPose("w", np.array([0.0, -5.0 - distance, 1.7]), heading_deg=0.0, pitch_deg=0.0)
+    bay_px = k.fx * 3.0 / distance  # 3 m of wall in pixels
+    periods = {}
+    for texture in ("windows", "noise"):
+        with Renderer(truth, k, texture=texture) as renderer:
+            photo = renderer.render(pose).astype(float).mean(axis=2)
+        row = photo[k.height_px // 2 - 3 : k.height_px // 2 + 3].mean(axis=0)  # 1.7 m: through the glass
+        spectrum = np.abs(np.fft.rfft(row - row.mean()))
+        frequency = int(np.argmax(spectrum[2:])) + 2
+        periods[texture] = k.width_px / frequency
+    assert periods["windows"] == pytest.approx(bay_px, rel=0.1), periods
+    assert periods["noise"] != pytest.approx(bay_px, rel=0.1), periods
+
+
+def write_dsm(folder: Path) -> None:
+    """A reconnaissance DSM of the small box's site by hand, a height field of 0.5 m cells: flat
+    ground, the box smeared half a metre wider than its walls (as a DSM draws it) and a 6 m tree
+    block 9-12 m east of its centre."""
+    import trimesh
+
+    step = 0.5
+    axis = np.arange(-30.0, 30.0 + step / 2, step)
+    gx, gy = np.meshgrid(axis, axis)
+    z = np.zeros_like(gx)
+    z[(np.abs(gx) <= 4.5) & (np.abs(gy) <= 3.5)] = 4.0
+    z[(gx >= 9.0) & (gx <= 12.0) & (np.abs(gy) <= 1.5)] = 6.0
+    n = len(axis)
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    faces = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    mesh = trimesh.Trimesh(np.column_stack([gx.ravel(), gy.ravel(), z.ravel()]), faces)
+    mesh.export(folder / "dsm.obj")
+    site = (folder / "site.yaml").read_text(encoding="utf-8")
+    (folder / "site.yaml").write_text(site + "mesh: dsm.obj\n", encoding="utf-8")
+
+
+def test_the_truth_holds_the_reconnaissance_mesh_without_the_targets_smear(tmp_path: Path) -> None:
+    import trimesh
+
+    from reconstruction.truth import load_truth
+
+    site = write_site(tmp_path, k=3)
+    write_dsm(tmp_path)
+    truth = load_truth(site)
+    scene = truth.scene_mesh
+    rays = trimesh.ray.ray_triangle.RayMeshIntersector(scene)
+
+    def top(x: float, y: float) -> float:
+        hits, _, _ = rays.intersects_location([[x, y, 50.0]], [[0.0, 0.0, -1.0]], multiple_hits=False)
+        return float(hits[0, 2])
+
+    assert top(10.5, 0.0) == pytest.approx(6.0, abs=0.01)  # the tree stands in the truth
+    assert top(0.0, 0.0) == pytest.approx(4.0, abs=0.01)  # the building's roof
+    assert top(4.3, 0.0) == pytest.approx(0.0, abs=0.06)  # the smear by the wall is gone: ground
+    assert top(20.0, 20.0) == pytest.approx(0.0, abs=0.06)  # the DSM's own ground
+    without = load_truth(write_site(tmp_path / "plain", k=3))
+    assert len(without.surroundings) == 0 and len(truth.surroundings) > 0
+
+
+def test_an_unreadable_reconnaissance_mesh_is_named_exit_2(tmp_path: Path) -> None:
+    survey = plan(tmp_path, k=3)
+    folder = tmp_path / "site-k3"
+    (folder / "dsm.obj").write_bytes(b"v 1 2\nf 1 2 x\n\x00\xff garbage")
+    site = (folder / "site.yaml").read_text(encoding="utf-8")
+    (folder / "site.yaml").write_text(site + "mesh: dsm.obj\n", encoding="utf-8")
+    done = run_cli("reconstruct", survey, "-o", tmp_path / "o")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "dsm.obj" in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def _fly(survey_file: Path, run_dir: Path, truth_log: Path) -> None:
+    """Fly ``survey_file`` with the real executor against the simulator (GPS noise, wind)."""
+    from missions.io import load_survey
+    from simulator.testing import running_simulator
+
+    survey = load_survey(survey_file)
+    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg, survey.takeoff.altitude_amsl_m)
+    with running_simulator(
+        home=home,
+        speed=20.0,
+        battery_s=survey.drone.flight_time_s,
+        camera="mavlink",
+        gps_noise_m=2.0,
+        wind="1.5,-1.0",
+        seed=5,
+        truth_log=truth_log,
+    ) as sim:
+        done = run_cli("fly", survey_file, "--connect", sim.connection_url, "--run-dir", run_dir, "--auto-continue")
+        assert done.returncode in (0, 6), done.stderr[-2000:]
+
+
+def _true_positions(survey_file: Path, truth_log: Path) -> dict[str, np.ndarray]:
+    """The true capture positions from the truth log, converted here (not by the code under test)."""
+    from missions.io import load_survey
+
+    survey = load_survey(survey_file)
+    frame = LocalFrame(survey.origin.latitude_deg, survey.origin.longitude_deg, survey.origin.altitude_amsl_m)
+    out = {}
+    for line in truth_log.read_text(encoding="utf-8").splitlines():
+        record = json.loads(line)
+        if record["event"] == "capture":
+            x, y = frame.to_local(record["lat"], record["lon"])
+            out[Path(record["file"]).stem] = np.array([x, y, record["rel_alt"] + survey.takeoff.z_m], dtype=float)
+    return out
+
+
+def test_a_flown_run_is_rendered_at_the_true_poses_of_its_truth_log(tmp_path: Path) -> None:
+    import shutil
+    import sqlite3
+
+    survey_file = plan(tmp_path, k=10)
+    flight = tmp_path / "flight"
+    run_dir, truth_log = flight / "run", flight / "simulator-truth.jsonl"
+    flight.mkdir()
+    _fly(survey_file, run_dir, truth_log)
+    with sqlite3.connect(f"file:{run_dir / 'journal.sqlite'}?mode=ro", uri=True) as db:
+        tags = [json.loads(r) for (r,) in db.execute("SELECT record FROM geotags ORDER BY image_number")]
+    truth = _true_positions(survey_file, truth_log)
+    tag_error = [
+        float(np.linalg.norm(np.array([t["x_m"], t["y_m"], t["z_m"]]) - truth[Path(t["file_name"]).stem]))
+        for t in tags
+    ]
+    assert np.median(tag_error) > 0.3  # the simulator's GPS noise: tags are not where the photos were
+
+    done = run_cli("reconstruct", survey_file, "-o", tmp_path / "rec", "--run", run_dir, "--width", "640", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout)
+    assert report["settings"]["true_poses"] == "truth-log" and report["poses"] == "flown"
+    # the priors are the tags; measured against the truth log's poses, as this test computed them
+    assert report["settings"]["prior_error_median_m"] == pytest.approx(float(np.median(tag_error)), abs=1e-6)
+    figures = report["results"][0]
+    assert figures["models"] == 1 and figures["registered"] >= 0.9, figures
+    assert figures["camera_error_median_m"] < 0.1
+
+    alone = tmp_path / "alone" / "run"  # the same run without its truth log
+    shutil.copytree(run_dir, alone)
+    done = run_cli("reconstruct", survey_file, "-o", tmp_path / "rec2", "--run", alone, "--width", "400", "--json")
+    assert done.returncode == 0, done.stderr[-3000:]
+    notes = [line for line in done.stderr.splitlines() if "truth log" in line]
+    assert len(notes) == 1 and str(alone) in notes[0], done.stderr[-2000:]
+    assert json.loads(done.stdout)["settings"]["true_poses"] == "flown+error"
