@@ -30,8 +30,8 @@ def _mapping_lines(report: ReconstructionReport, f: MappingFigures) -> list[str]
         f"    camera error vs truth: median {_cm(f.camera_error_median_m)}, p90 {_cm(f.camera_error_p90_m)}, "
         f"max {_cm(f.camera_error_max_m)}; georeferenced by the priors: median "
         f"{_cm(f.georeference_error_median_m)}",
-        f"    accuracy of {f.points} points: mean {_cm(f.accuracy_mean_m)}, median {_cm(f.accuracy_median_m)}, "
-        f"p90 {_cm(f.accuracy_p90_m)}, p95 {_cm(f.accuracy_p95_m)}",
+        f"    accuracy of {f.points} points: mean {_cm(f.accuracy_mean_m)}, "
+        f"median {_cm(f.accuracy_median_m)}, p90 {_cm(f.accuracy_p90_m)}, p95 {_cm(f.accuracy_p95_m)}",
     ]
     for c in f.completeness:
         lines.append(
@@ -59,7 +59,9 @@ def options_from_args(args: argparse.Namespace) -> CheckOptions:
     if args.ideal:
         return CheckOptions.ideal_mode(priors=args.priors, texture=args.texture, seed=args.seed)
     gnss = GnssError(*RTK_SIGMA_M) if args.rtk else GnssError(args.gnss_h_m, args.gnss_v_m)
-    execution = ExecutionError(args.pose_error_h_m, args.pose_error_v_m, args.pose_error_deg, args.pose_error_deg)
+    execution = ExecutionError(
+        args.pose_error_h_m, args.pose_error_v_m, args.pose_error_deg, args.pose_error_deg
+    )
     return CheckOptions(
         execution=execution, gnss=gnss, priors=args.priors, texture=args.texture, seed=args.seed
     )
@@ -112,7 +114,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("-o", "--out", required=True, metavar="OUT", help="new folder for photos and models")
     parser.add_argument("--run", metavar="RUN_DIR", help="check the poses flown in this run (its geotags)")
     parser.add_argument(
-        "--width", type=_width, default=DEFAULT_WIDTH_PX, help=f"image width in px (default {DEFAULT_WIDTH_PX})"
+        "--width",
+        type=_width,
+        default=DEFAULT_WIDTH_PX,
+        help=f"image width in px (default {DEFAULT_WIDTH_PX})",
     )
     parser.add_argument(
         "--ideal",
@@ -126,14 +131,45 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="mapper: position priors in the mapper; none: only for pairing and alignment (as without "
         "RTK); both: one matching, two mappings, two sets of figures (default mapper)",
     )
-    parser.add_argument("--texture", choices=TEXTURES, default="noise", help="noise, or a repeating window facade")
-    parser.add_argument("--rtk", action="store_true", help=f"RTK priors ({RTK_SIGMA_M[0]:g} / {RTK_SIGMA_M[1]:g} m)")
+    parser.add_argument(
+        "--texture", choices=TEXTURES, default="noise", help="noise, or a repeating window facade"
+    )
+    parser.add_argument(
+        "--rtk", action="store_true", help=f"RTK priors ({RTK_SIGMA_M[0]:g} / {RTK_SIGMA_M[1]:g} m)"
+    )
     g, e = GnssError(), ExecutionError()
-    parser.add_argument("--gnss-h-m", type=_metres, default=g.horizontal_m, help=f"priors' horizontal 1-sigma (default {g.horizontal_m:g})")
-    parser.add_argument("--gnss-v-m", type=_metres, default=g.vertical_m, help=f"priors' vertical 1-sigma (default {g.vertical_m:g})")
-    parser.add_argument("--pose-error-h-m", type=_metres, default=e.horizontal_m, help=f"execution error, horizontal 1-sigma (default {e.horizontal_m:g})")
-    parser.add_argument("--pose-error-v-m", type=_metres, default=e.vertical_m, help=f"execution error, vertical 1-sigma (default {e.vertical_m:g})")
-    parser.add_argument("--pose-error-deg", type=_metres, default=e.yaw_deg, help=f"execution error in yaw and pitch, 1-sigma (default {e.yaw_deg:g})")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the errors, textures and noise (default 0)")
+    parser.add_argument(
+        "--gnss-h-m",
+        type=_metres,
+        default=g.horizontal_m,
+        help=f"priors' horizontal 1-sigma (default {g.horizontal_m:g})",
+    )
+    parser.add_argument(
+        "--gnss-v-m",
+        type=_metres,
+        default=g.vertical_m,
+        help=f"priors' vertical 1-sigma (default {g.vertical_m:g})",
+    )
+    parser.add_argument(
+        "--pose-error-h-m",
+        type=_metres,
+        default=e.horizontal_m,
+        help=f"execution error, horizontal 1-sigma (default {e.horizontal_m:g})",
+    )
+    parser.add_argument(
+        "--pose-error-v-m",
+        type=_metres,
+        default=e.vertical_m,
+        help=f"execution error, vertical 1-sigma (default {e.vertical_m:g})",
+    )
+    parser.add_argument(
+        "--pose-error-deg",
+        type=_metres,
+        default=e.yaw_deg,
+        help=f"execution error in yaw and pitch, 1-sigma (default {e.yaw_deg:g})",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the errors, textures and noise (default 0)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object with every figure")
     parser.set_defaults(func=_reconstruct)

@@ -49,9 +49,9 @@ __all__ = [
     "JPEG_QUALITY",
     "REPORT_NAME",
     "mapping_figures",
-    "run_poses",
     "reconstruct_poses",
     "reconstruct_survey",
+    "run_poses",
     "survey_poses",
     "survey_truth",
 ]
@@ -106,7 +106,9 @@ def _completeness_figures(comp: Completeness, truth: GroundTruth) -> Completenes
         roofs=_none_if_nan(comp.roof),
         levels=[
             LevelCompleteness(name=name, wall=_none_if_nan(wall), roof=_none_if_nan(roof))
-            for name, wall, roof in zip(truth.level_names, comp.per_level_wall, comp.per_level_roof, strict=True)
+            for name, wall, roof in zip(
+                truth.level_names, comp.per_level_wall, comp.per_level_roof, strict=True
+            )
         ],
     )
 
@@ -158,14 +160,21 @@ def _true_poses(
 
 
 def _render(
-    truth: GroundTruth, camera: Camera, true: Sequence[PhotoPose], out: Path, width_px: int, options: CheckOptions
+    truth: GroundTruth,
+    camera: Camera,
+    true: Sequence[PhotoPose],
+    out: Path,
+    width_px: int,
+    options: CheckOptions,
 ) -> float:
     """Render every photo at its true pose into ``out/images``; the seconds it took (textures apart)."""
     intrinsics = intrinsics_for(camera, width_px)
     images = out / "images"
     images.mkdir(parents=True, exist_ok=True)
     lighting = options.lighting if not options.ideal else None
-    with Renderer(truth, intrinsics, seed=options.seed, lighting=lighting, texture=options.texture) as renderer:
+    with Renderer(
+        truth, intrinsics, seed=options.seed, lighting=lighting, texture=options.texture
+    ) as renderer:
         t0 = time.perf_counter()
         for index, (pose, photo) in enumerate(renderer.render_all(true)):
             photo = add_sensor_noise(photo, options.sensor_noise_dn, options.seed * 100003 + index)
@@ -280,16 +289,44 @@ def reconstruct_survey(
     options = options or CheckOptions()
     truth = survey_truth(survey, survey_path)
     if run_dir is None:
-        return reconstruct_poses(truth, survey.camera, survey_poses(survey), out, width_px=width_px,
-                                 settings=settings, poses_from="planned", options=options)
+        return reconstruct_poses(
+            truth,
+            survey.camera,
+            survey_poses(survey),
+            out,
+            width_px=width_px,
+            settings=settings,
+            poses_from="planned",
+            options=options,
+        )
     tagged = run_poses(run_dir)
     log = find_truth_log(run_dir) if not options.ideal else None
     if log is not None:
         true = truth_log_poses(survey, tagged, log)
-        return reconstruct_poses(truth, survey.camera, tagged, out, width_px=width_px, settings=settings,
-                                 poses_from="flown", options=options, true_poses=true)
-    notes = [] if options.ideal else [
-        f"{run_dir}: no simulator truth log; photos rendered at the geotags plus the execution error model"
-    ]
-    return reconstruct_poses(truth, survey.camera, tagged, out, width_px=width_px, settings=settings,
-                             poses_from="flown", options=options, notes=notes)
+        return reconstruct_poses(
+            truth,
+            survey.camera,
+            tagged,
+            out,
+            width_px=width_px,
+            settings=settings,
+            poses_from="flown",
+            options=options,
+            true_poses=true,
+        )
+    notes = (
+        []
+        if options.ideal
+        else [f"{run_dir}: no simulator truth log; photos rendered at the geotags plus the execution error"]
+    )
+    return reconstruct_poses(
+        truth,
+        survey.camera,
+        tagged,
+        out,
+        width_px=width_px,
+        settings=settings,
+        poses_from="flown",
+        options=options,
+        notes=notes,
+    )

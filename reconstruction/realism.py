@@ -209,7 +209,9 @@ def truth_log_poses(survey: Survey, tagged: list[PhotoPose], path: Path) -> list
             z = float(record["rel_alt"]) + survey.takeoff.z_m
             yaw, pitch = float(record["camera_yaw"]), float(record["gimbal_pitch"])
         except (KeyError, TypeError, ValueError) as exc:
-            raise SurveyFileError(f"capture of {pose.name} lacks a true pose field", source=str(path)) from exc
+            raise SurveyFileError(
+                f"capture of {pose.name} lacks a true pose field", source=str(path)
+            ) from exc
         if not all(math.isfinite(v) for v in (x, y, z, yaw, pitch)):
             raise SurveyFileError(f"capture of {pose.name} has a non-finite true pose", source=str(path))
         out.append(PhotoPose(pose.name, np.array([x, y, z], dtype=float), yaw % 360.0, pitch, 0.0))

@@ -273,7 +273,9 @@ class Renderer:
         """A vertex buffer, its vertex array and its mipmapped atlas texture on the GPU context."""
         data = np.hstack([part.vertices, part.normals, part.uv]).astype("f4")
         buffer = self._ctx.buffer(data.tobytes())
-        vao = self._ctx.vertex_array(self._program, [(buffer, "3f 3f 2f", "in_position", "in_normal", "in_uv")])
+        vao = self._ctx.vertex_array(
+            self._program, [(buffer, "3f 3f 2f", "in_position", "in_normal", "in_uv")]
+        )
         height, width = part.image.shape[:2]
         texture = self._ctx.texture((width, height), 3, np.ascontiguousarray(part.image).tobytes())
         texture.build_mipmaps()

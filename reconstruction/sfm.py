@@ -186,7 +186,9 @@ def _model(
     points = reconstruction.points3D.values()
     xyz = np.array([p.xyz for p in points], dtype=float).reshape(-1, 3)
     tracks = np.array([p.track.length() for p in points], dtype=np.int64)
-    return SfmModel(tuple(img.name for img in images), _centres(reconstruction), xyz, tracks, aligned, geo_centres)
+    return SfmModel(
+        tuple(img.name for img in images), _centres(reconstruction), xyz, tracks, aligned, geo_centres
+    )
 
 
 def run_sfm(
@@ -205,8 +207,8 @@ def run_sfm(
     ``positions`` (N, 3) are the position priors in the local frame: they pair the photos, align
     each model, and (mode ``mapper``) anchor the mapper. One extraction and matching; one mapping
     per mode into ``work_dir/sparse-MODE``. ``reference`` (N, 3), the true positions, is only for
-    measuring: each model is registered to it after its alignment to the priors. Returns each mode's models (largest first) and the time
-    of each stage in seconds.
+    measuring: each model is registered to it after its alignment to the priors. Returns each
+    mode's models (largest first) and the time of each stage in seconds.
     """
     import time
 

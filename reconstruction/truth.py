@@ -206,8 +206,12 @@ def _dem_mesh(dem: DemGrid) -> trimesh.Trimesh | None:
     a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]
     valid = np.isfinite(z)
     ok = (valid[:-1, :-1] & valid[:-1, 1:] & valid[1:, 1:] & valid[1:, :-1]).ravel()
-    faces = np.vstack([np.column_stack([a.ravel(), b.ravel(), c.ravel()])[ok],
-                       np.column_stack([a.ravel(), c.ravel(), d.ravel()])[ok]])
+    faces = np.vstack(
+        [
+            np.column_stack([a.ravel(), b.ravel(), c.ravel()])[ok],
+            np.column_stack([a.ravel(), c.ravel(), d.ravel()])[ok],
+        ]
+    )
     return trimesh.Trimesh(vertices, faces, process=True) if len(faces) else None
 
 

@@ -36,7 +36,8 @@ print(json.dumps({"shape": list(photo.shape), "std": float(photo.std())}))
 
 @pytest.mark.slow
 @pytest.mark.skipif(
-    os.environ.get("ARCHCAPTURE_SLOW_TESTS") != "1", reason="slow (a full pip install): ARCHCAPTURE_SLOW_TESTS=1"
+    os.environ.get("ARCHCAPTURE_SLOW_TESTS") != "1",
+    reason="slow (a full pip install): ARCHCAPTURE_SLOW_TESTS=1",
 )
 def test_plain_pip_install_renders_a_photo(tmp_path: Path) -> None:
     sys.path.insert(0, str(Path(__file__).parent))
@@ -48,13 +49,21 @@ def test_plain_pip_install_renders_a_photo(tmp_path: Path) -> None:
     clean = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     done = subprocess.run(
         [str(python), "-m", "pip", "install", "--quiet", str(REPO)],
-        capture_output=True, text=True, timeout=1800, env=clean, cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        env=clean,
+        cwd=tmp_path,
     )
     assert done.returncode == 0, done.stderr[-3000:]
     site = write_site(tmp_path / "site", k=3)
     done = subprocess.run(
         [str(python), "-c", RENDER_ONE, str(site), str(REPO)],
-        capture_output=True, text=True, timeout=300, env=clean, cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=clean,
+        cwd=tmp_path,
     )
     assert done.returncode == 0, done.stderr[-3000:]
     figures = __import__("json").loads(done.stdout.strip().splitlines()[-1])

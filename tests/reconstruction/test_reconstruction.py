@@ -149,11 +149,13 @@ def test_a_uniform_ring_reconstructs_in_one_model_in_the_realistic_check(tmp_pat
 
 def test_a_broken_plan_fails_the_floor(tmp_path: Path) -> None:
     broken = plan(tmp_path, k=3)  # 6 photos round the box: 60 degrees between neighbours
-    done = run_cli("reconstruct", broken, "-o", tmp_path / "rec-broken", "--width", str(RING_WIDTH_PX), "--json")
+    done = run_cli(
+        "reconstruct", broken, "-o", tmp_path / "rec-broken", "--width", str(RING_WIDTH_PX), "--json"
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     bad = json.loads(done.stdout)
     assert bad["photos"] <= 8 and bad["settings"]["mode"] == "realistic"
-    walls = [c["walls"] for c in bad["results"][0]["completeness"] if c["tolerance_m"] == 0.2][0]
+    walls = next(c["walls"] for c in bad["results"][0]["completeness"] if c["tolerance_m"] == 0.2)
     assert walls is None or walls < RING_WALL_FLOOR_02, bad
 
 
@@ -304,7 +306,9 @@ def _fly(survey_file: Path, run_dir: Path, truth_log: Path) -> None:
         seed=5,
         truth_log=truth_log,
     ) as sim:
-        done = run_cli("fly", survey_file, "--connect", sim.connection_url, "--run-dir", run_dir, "--auto-continue")
+        done = run_cli(
+            "fly", survey_file, "--connect", sim.connection_url, "--run-dir", run_dir, "--auto-continue"
+        )
         assert done.returncode in (0, 6), done.stderr[-2000:]
 
 
@@ -319,7 +323,9 @@ def _true_positions(survey_file: Path, truth_log: Path) -> dict[str, np.ndarray]
         record = json.loads(line)
         if record["event"] == "capture":
             x, y = frame.to_local(record["lat"], record["lon"])
-            out[Path(record["file"]).stem] = np.array([x, y, record["rel_alt"] + survey.takeoff.z_m], dtype=float)
+            out[Path(record["file"]).stem] = np.array(
+                [x, y, record["rel_alt"] + survey.takeoff.z_m], dtype=float
+            )
     return out
 
 
@@ -341,7 +347,9 @@ def test_a_flown_run_is_rendered_at_the_true_poses_of_its_truth_log(tmp_path: Pa
     ]
     assert np.median(tag_error) > 0.3  # the simulator's GPS noise: tags are not where the photos were
 
-    done = run_cli("reconstruct", survey_file, "-o", tmp_path / "rec", "--run", run_dir, "--width", "640", "--json")
+    done = run_cli(
+        "reconstruct", survey_file, "-o", tmp_path / "rec", "--run", run_dir, "--width", "640", "--json"
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(done.stdout)
     assert report["settings"]["true_poses"] == "truth-log" and report["poses"] == "flown"
@@ -353,7 +361,9 @@ def test_a_flown_run_is_rendered_at_the_true_poses_of_its_truth_log(tmp_path: Pa
 
     alone = tmp_path / "alone" / "run"  # the same run without its truth log
     shutil.copytree(run_dir, alone)
-    done = run_cli("reconstruct", survey_file, "-o", tmp_path / "rec2", "--run", alone, "--width", "400", "--json")
+    done = run_cli(
+        "reconstruct", survey_file, "-o", tmp_path / "rec2", "--run", alone, "--width", "400", "--json"
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     notes = [line for line in done.stderr.splitlines() if "truth log" in line]
     assert len(notes) == 1 and str(alone) in notes[0], done.stderr[-2000:]
