@@ -154,7 +154,13 @@ PUBLIC = {
         "read_geotags",
     ],
     "reconstruction": [
+        "CheckOptions",
+        "ExecutionError",
+        "GnssError",
         "GroundTruth",
+        "Lighting",
+        "MappingFigures",
+        "PhotoPose",
         "ReconstructionReport",
         "load_truth",
         "reconstruct_poses",
