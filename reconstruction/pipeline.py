@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -225,7 +226,7 @@ def reconstruct_poses(
     intrinsics = intrinsics_for(camera, width_px)
     base = settings or SfmSettings()
     stddev = PRIOR_STDDEV_M if options.ideal else max(PRIOR_STDDEV_M, options.gnss.prior_stddev_m)
-    sfm_settings = SfmSettings(**{**base.__dict__, "prior_stddev_m": stddev})
+    sfm_settings = replace(base, prior_stddev_m=stddev)
     reference = np.array([true_positions[n] for n in names], dtype=float)
     found, sfm_times = run_sfm(
         out / "sfm",

@@ -3,8 +3,8 @@
 Why moderngl: it is maintained, its wheels bring their own GL loader (glcontext), and on a
 machine without a GPU its EGL backend runs on Mesa's llvmpipe (Debian's libegl1, libegl-mesa0
 and libgl1-mesa-dri), surfaceless, no display: measured on the 2 shared cores it draws a
-1200 x 800 textured view in about 0.1 s (docs/reconstruction.md), against 1-1.5 s for an Embree
-ray caster with per-pixel texture lookups in numpy. (pyrender, used before, is unmaintained and
+1200 x 800 textured, sunlit view in 0.14-0.36 s (docs/reconstruction.md), against 1-1.5 s for
+an Embree ray caster with per-pixel texture lookups in numpy. (pyrender, used before, is unmaintained and
 pins a PyOpenGL whose OSMesa binding cannot render offscreen.)
 
 Two looks (``Lighting``): ``flat`` (texture colour only, as a matte facade under overcast light:
