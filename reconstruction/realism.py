@@ -143,7 +143,7 @@ def gnss_priors(positions: FloatArray, error: GnssError, seed: int) -> FloatArra
         noise[:, :2] = rng.normal(0.0, error.horizontal_m, (len(positions), 2))
     if error.vertical_m > 0:
         noise[:, 2] = rng.normal(0.0, error.vertical_m, len(positions))
-    return np.asarray(positions, dtype=float) + noise
+    return np.asarray(np.asarray(positions, dtype=float) + noise, dtype=np.float64)
 
 
 def run_poses(run_dir: Path) -> list[PhotoPose]:

@@ -224,7 +224,7 @@ def _context() -> Any:
     import moderngl
 
     try:
-        return moderngl.create_context(standalone=True, backend="egl")
+        return moderngl.create_context(standalone=True, backend="egl")  # type: ignore[arg-type]  # stub: dict
     except Exception as exc:  # glcontext raises plain Exception/ValueError with the loader's message
         raise RenderError(
             f"no headless OpenGL (EGL) context: {exc}".splitlines()[0]
