@@ -25,6 +25,7 @@ from missions.model import MissionKind, Survey
 from planning.altitudes import (
     Layer,
     band_layers,
+    bridge_layer,
     climb_layer,
     height_bands,
     over_roof_layer,
@@ -46,6 +47,7 @@ from planning.geometry import FloatArray, closed_arclength, closed_line, interpo
 from planning.legs import FlownItem, Legs, access_route, leg_is_clear, order_and_legs
 from planning.obstacles import ObstacleMap, obstacle_map
 from planning.offset import OffsetLoop, offset_loops
+from planning.overlap import view_windows, window_spacing_m
 from planning.patches import Patches, wall_patches
 from planning.roof import RoofLines, lawnmower
 from planning.safe_path import CLEARANCE_MARGIN_M, SafePath, find_bays, safe_loop
@@ -295,9 +297,25 @@ def _declared_heights(ctx: _LayerContext, patches: Patches, down: float | FloatA
     return HeightOccluder(float(xs[0]), float(ys[0]), DECLARED_CELL_M, z, layer.altitude_m, rows)
 
 
-def _select(ctx: _LayerContext, cands: Candidates, vis: np.ndarray, path_length_m: float) -> Selection:
+def _select(
+    ctx: _LayerContext,
+    cands: Candidates,
+    vis: np.ndarray,
+    path_length_m: float,
+    targets: tuple[FloatArray, ...],
+    closed: bool,
+) -> Selection:
+    """The layer's photos: K views of every patch, and a photo in every view window
+    (``planning.overlap``) so that neighbours overlap enough to match."""
     plan = ctx.scene.plan
     n_head = len(cands.headings) // max(len(cands.positions), 1)
+    windows = view_windows(
+        cands,
+        targets,
+        vis.any(axis=1),
+        window_spacing_m(ctx.scene.camera, plan.distance_m / max(math.cos(math.radians(ctx.layer.gimbal_pitch_deg)), 0.5)),
+        path_length_m if closed else None,
+    )
     return solve(
         plan.solver,
         vis,
@@ -308,6 +326,7 @@ def _select(ctx: _LayerContext, cands: Candidates, vis: np.ndarray, path_length_
         n_headings=n_head,
         seed=plan.seed,
         time_limit_s=plan.time_limit_s,
+        windows=windows,
     )
 
 
@@ -431,7 +450,7 @@ def _loop_plan(
     """The paper's plan: poses on the safe loop, flown in arc order from the access point."""
     plan, layer, timer = ctx.scene.plan, ctx.layer, ctx.timer
     dil = 2.0 * plan.gps_error_m
-    sel = _select(ctx, cands, vis, safe.length_m)
+    sel = _select(ctx, cands, vis, safe.length_m, loop.targets, closed=True)
     notes = notes + list(sel.notes)
     timer.lap("optimisation")
     access = _access(ctx, safe.points)
@@ -492,7 +511,7 @@ def _free_plan(
         return None
     vis = _visibility(ctx, cands, patches)
     timer.lap("visibility")
-    sel = _select(ctx, cands, vis, float(shapely.LinearRing(loop.points).length))
+    sel = _select(ctx, cands, vis, float(shapely.LinearRing(loop.points).length), loop.targets, closed=False)
     timer.lap("optimisation")
     chosen = sel.chosen
     pos_of = cands.pos_index[chosen]
@@ -959,6 +978,26 @@ def _over_roof(
     return out, notes
 
 
+def _bridges(
+    scene: Scene, bands: list[tuple[float, float]], takeoff: FloatArray, notes: list[str]
+) -> list[tuple[float, int, MissionResult, WallPlan]]:
+    """The bridge layers (``planning.altitudes.bridge_layer``): an oblique ring over every band's
+    roof edge, so the roof photos and the wall photos join in one model."""
+    out: list[tuple[float, int, MissionResult, WallPlan]] = []
+    for band in bands:
+        layer = bridge_layer(scene, *band)
+        if layer is None:
+            continue
+        got, layer_notes, _ = _plan_layer(scene, 0, layer, takeoff)
+        out += [(layer.altitude_m, i, res, wp) for i, (res, wp) in enumerate(got)]
+        notes += [n for n in layer_notes if n not in notes]
+        notes.append(
+            f"band {band[0]:.1f}-{band[1]:.1f} m: a bridge layer at {layer.altitude_m:.1f} m looking down "
+            f"{-layer.gimbal_pitch_deg:.0f} deg ties the roof to the walls ({len(got)} mission(s))"
+        )
+    return out
+
+
 def _with_photos(
     planned: list[tuple[float, int, MissionResult, WallPlan]],
 ) -> tuple[list[tuple[float, int, MissionResult, WallPlan]], int]:
@@ -1045,6 +1084,8 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
                 f"band {band[0]:.1f}-{band[1]:.1f} m: walls seen from {closest:.1f} m only (narrow gap) lack views; "
                 f"{added} extra gap mission(s) photograph the walls there"
             )
+    if plan.roof:
+        planned += _bridges(scene, bands, takeoff, notes)
     planned, empty = _with_photos(planned)
     if empty:
         notes.append(f"{empty} wall mission(s) that would take no photo left out (nothing there to see)")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,8 +85,12 @@ def paper_photo_count(path_length_m: float, footprint_width_m: float, k: int, ca
     return int(max(1, min(cap, math.ceil((k + 1) * path_length_m / max(footprint_width_m, 1e-6)))))
 
 
-def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64]) -> list[int]:
-    """Greedy set multi-cover: add the pose that serves most unmet demand until all is met."""
+Windows = Sequence[npt.NDArray[np.int64]]
+
+
+def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64], windows: Windows = ()) -> list[int]:
+    """Greedy set multi-cover: add the pose that serves most unmet demand until all is met, then
+    fill every view window still empty with its most useful pose."""
     residual = need.copy()
     chosen: list[int] = []
     used = np.zeros(a.shape[0], bool)
@@ -99,24 +104,59 @@ def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64]) -> list[int]:
         chosen.append(best)
         used[best] = True
         residual = np.maximum(residual - a[best], 0)
-    return _prune(a, chosen, need)
+    seen = a.sum(axis=1)
+    for w in windows:
+        if not used[w].any():
+            best = int(w[np.argmax(seen[w])])
+            chosen.append(best)
+            used[best] = True
+    return _prune(a, chosen, need, windows)
 
 
-def _prune(a: BoolMatrix, chosen: list[int], need: npt.NDArray[np.int64]) -> list[int]:
-    """Drop poses whose removal keeps every demand met (least useful first)."""
+def _prune(
+    a: BoolMatrix, chosen: list[int], need: npt.NDArray[np.int64], windows: Windows = ()
+) -> list[int]:
+    """Drop poses whose removal keeps every demand met and every view window filled (least
+    useful first)."""
     chosen = list(chosen)
     counts = a[chosen].sum(axis=0)
+    in_window: list[list[int]] = [[] for _ in range(a.shape[0])]
+    for wi, w in enumerate(windows):
+        for c in w:
+            in_window[int(c)].append(wi)
+    filled = np.zeros(len(windows), np.int64)
+    for c in chosen:
+        for wi in in_window[c]:
+            filled[wi] += 1
     order = sorted(chosen, key=lambda c: int(a[c].sum()))
     for c in order:
         after = counts - a[c]
-        if np.all(after >= need):
+        if np.all(after >= need) and all(filled[wi] > 1 for wi in in_window[c]):
             chosen.remove(c)
             counts = after
+            for wi in in_window[c]:
+                filled[wi] -= 1
     return chosen
 
 
-def solve_min_photos(a: BoolMatrix, k: int, *, time_limit_s: float = 10.0) -> Selection:
-    """The fewest poses that give every patch as many views as it can get, up to K.
+def _windows_filled(chosen: npt.NDArray[np.int64], windows: Windows) -> bool:
+    """Whether every view window holds a chosen pose."""
+    return all(np.isin(w, chosen).any() for w in windows)
+
+
+def _window_rows(windows: Windows, variables: npt.NDArray[np.int64]) -> sparse.csr_matrix:
+    """The windows as constraint rows over the ILP's variables (candidate indices ``variables``)."""
+    col = {int(c): i for i, c in enumerate(variables)}
+    r = [wi for wi, w in enumerate(windows) for _ in w]
+    cidx = [col[int(c)] for w in windows for c in w]
+    return sparse.csr_matrix((np.ones(len(r)), (r, cidx)), shape=(len(windows), len(variables)))
+
+
+def solve_min_photos(
+    a: BoolMatrix, k: int, *, time_limit_s: float = 10.0, windows: Windows = ()
+) -> Selection:
+    """The fewest poses that give every patch as many views as it can get, up to K, with a pose
+    in every view window (``planning.overlap``: consecutive photos overlap enough to match).
 
     The ILP's budget is a node limit, so the result does not depend on the machine's speed;
     the time limit is only a safety net (if it strikes, the plan may differ between runs,
@@ -124,16 +164,21 @@ def solve_min_photos(a: BoolMatrix, k: int, *, time_limit_s: float = 10.0) -> Se
     """
     t0 = time.perf_counter()
     need = demand(a, k)
-    greedy = _greedy_cover(a, need)
+    windows = [w for w in windows if len(w)]
+    greedy = _greedy_cover(a, need, windows)
     notes: list[str] = []
     best = np.array(sorted(greedy), dtype=np.int64)
     rows = np.flatnonzero(need > 0)
-    if len(rows) and a.shape[0]:
-        useful = np.flatnonzero(a[:, rows].any(axis=1))
+    if (len(rows) or windows) and a.shape[0]:
+        in_windows = np.concatenate(windows) if windows else np.zeros(0, np.int64)
+        useful = np.union1d(np.flatnonzero(a[:, rows].any(axis=1)), in_windows).astype(np.int64)
         sub = sparse.csr_matrix(a[np.ix_(useful, rows)].T.astype(float))
+        constraints = [LinearConstraint(sub, lb=need[rows].astype(float), ub=np.inf)]
+        if windows:
+            constraints.append(LinearConstraint(_window_rows(windows, useful), lb=1.0, ub=np.inf))
         res = milp(
             c=np.ones(len(useful)),
-            constraints=[LinearConstraint(sub, lb=need[rows].astype(float), ub=np.inf)],
+            constraints=constraints,
             integrality=np.ones(len(useful)),
             bounds=Bounds(0, 1),
             options={"time_limit": time_limit_s, "node_limit": MIN_PHOTOS_NODE_LIMIT, "presolve": True},
@@ -142,7 +187,11 @@ def solve_min_photos(a: BoolMatrix, k: int, *, time_limit_s: float = 10.0) -> Se
             notes.append(f"integer program stopped by the {time_limit_s:.1f} s safety time limit")
         if res.x is not None:
             ilp = useful[np.flatnonzero(res.x > 0.5)]
-            if len(ilp) < len(best) and np.all(a[ilp].sum(axis=0) >= need):
+            if (
+                len(ilp) < len(best)
+                and np.all(a[ilp].sum(axis=0) >= need)
+                and (not windows or _windows_filled(ilp, windows))
+            ):
                 best = np.sort(ilp)
             bound_photos = getattr(res, "mip_dual_bound", None)
             if bound_photos is not None and np.isfinite(bound_photos):
@@ -372,10 +421,12 @@ def solve(
     n_headings: int,
     seed: int,
     time_limit_s: float,
+    windows: Windows = (),
 ) -> Selection:
-    """Dispatch to a solver by name (one of ``SOLVERS``)."""
+    """Dispatch to a solver by name (one of ``SOLVERS``); the view windows bind the default
+    solver only (the fixed-N solvers keep the paper's N)."""
     if name == "min-photos":
-        return solve_min_photos(a, k, time_limit_s=time_limit_s)
+        return solve_min_photos(a, k, time_limit_s=time_limit_s, windows=windows)
     if name == "greedy":
         return solve_greedy(a, n, k, time_limit_s=time_limit_s, seed=seed)
     if name == "exact":
