@@ -32,12 +32,8 @@ __all__ = ["LayerContext", "Timer", "WallPlan", "layer_patches", "layer_visibili
 
 GRID_MARGIN_M = 25.0  # the FMM grid reaches this far beyond the offset loops (room to route around)
 GROUND_PROBE_M = 0.5  # the ground at a wall patch is read this far out along its normal
-
-
 GROUND_ROW_M = 0.25  # rows closer than this to the ground are not asked for
 TERRAIN_BLOCK_MARGIN_M = 0.3  # a layer lower than the ground + min clearance + this cannot serve a patch
-
-
 FOCUS_TOLERANCE_M = 0.3  # a climb layer's patches: those this close to the short ones of the layer below
 DECLARED_CELL_M = 0.5  # the declared obstacles' tops are rastered at this for a layer looking down
 
