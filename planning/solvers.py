@@ -88,9 +88,8 @@ def paper_photo_count(path_length_m: float, footprint_width_m: float, k: int, ca
 Windows = Sequence[npt.NDArray[np.int64]]
 
 
-def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64], windows: Windows = ()) -> list[int]:
-    """Greedy set multi-cover: add the pose that serves most unmet demand until all is met, then
-    fill every view window still empty with its most useful pose."""
+def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64]) -> list[int]:
+    """Greedy set multi-cover: add the pose that serves most unmet demand until all is met."""
     residual = need.copy()
     chosen: list[int] = []
     used = np.zeros(a.shape[0], bool)
@@ -104,13 +103,7 @@ def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64], windows: Windows =
         chosen.append(best)
         used[best] = True
         residual = np.maximum(residual - a[best], 0)
-    seen = a.sum(axis=1)
-    for w in windows:
-        if not used[w].any():
-            best = int(w[np.argmax(seen[w])])
-            chosen.append(best)
-            used[best] = True
-    return _prune(a, chosen, need, windows)
+    return _prune(a, chosen, need)
 
 
 def _prune(
@@ -139,17 +132,51 @@ def _prune(
     return chosen
 
 
-def _windows_filled(chosen: npt.NDArray[np.int64], windows: Windows) -> bool:
-    """Whether every view window holds a chosen pose."""
-    return all(np.isin(w, chosen).any() for w in windows)
+def _stab_windows(a: BoolMatrix, windows: Windows) -> list[int]:
+    """A small set of poses hitting every view window: each step takes the pose in most windows
+    not yet hit (the most patches it sees breaks ties). The windows are stretches of one path, so
+    this is the interval-stabbing greedy, within a photo or so of the fewest on a closed loop."""
+    if not windows:
+        return []
+    rows = np.concatenate([np.full(len(w), i) for i, w in enumerate(windows)])
+    cols = np.concatenate(list(windows))
+    inc = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(windows), a.shape[0]))
+    tie = a.sum(axis=1) / (a.shape[1] + 1.0)
+    open_ = np.ones(len(windows))
+    chosen: list[int] = []
+    while open_.any():
+        score = inc.T @ open_
+        best = int(np.argmax(score + np.where(score > 0, tie, 0.0)))
+        chosen.append(best)
+        open_[inc[:, best].toarray().ravel() > 0] = 0.0
+    return chosen
 
 
-def _window_rows(windows: Windows, variables: npt.NDArray[np.int64]) -> sparse.csr_matrix:
-    """The windows as constraint rows over the ILP's variables (candidate indices ``variables``)."""
-    col = {int(c): i for i, c in enumerate(variables)}
-    r = [wi for wi, w in enumerate(windows) for _ in w]
-    cidx = [col[int(c)] for w in windows for c in w]
-    return sparse.csr_matrix((np.ones(len(r)), (r, cidx)), shape=(len(windows), len(variables)))
+def _cover_ilp(
+    a: BoolMatrix, need: npt.NDArray[np.int64], time_limit_s: float
+) -> tuple[npt.NDArray[np.int64] | None, float | None, list[str]]:
+    """The fewest poses meeting ``need`` (HiGHS, node limit): (poses or None, proven bound, notes)."""
+    t0 = time.perf_counter()
+    rows = np.flatnonzero(need > 0)
+    if not len(rows):
+        return np.zeros(0, np.int64), 0.0, []
+    useful = np.flatnonzero(a[:, rows].any(axis=1))
+    sub = sparse.csr_matrix(a[np.ix_(useful, rows)].T.astype(float))
+    res = milp(
+        c=np.ones(len(useful)),
+        constraints=[LinearConstraint(sub, lb=need[rows].astype(float), ub=np.inf)],
+        integrality=np.ones(len(useful)),
+        bounds=Bounds(0, 1),
+        options={"time_limit": time_limit_s, "node_limit": MIN_PHOTOS_NODE_LIMIT, "presolve": True},
+    )
+    notes = []
+    if time.perf_counter() - t0 >= time_limit_s:
+        notes.append(f"integer program stopped by the {time_limit_s:.1f} s safety time limit")
+    if res.x is None:
+        return None, None, [*notes, f"integer program gave no solution in {time_limit_s:.1f} s; greedy cover kept"]
+    bound = getattr(res, "mip_dual_bound", None)
+    chosen = useful[np.flatnonzero(res.x > 0.5)].astype(np.int64)
+    return chosen, float(bound) if bound is not None and np.isfinite(bound) else None, notes
 
 
 def solve_min_photos(
@@ -158,6 +185,12 @@ def solve_min_photos(
     """The fewest poses that give every patch as many views as it can get, up to K, with a pose
     in every view window (``planning.overlap``: consecutive photos overlap enough to match).
 
+    Two stages: the windows are hit first (``_stab_windows``), then the integer program covers
+    what those poses leave of the K views; a last pass drops any pose that neither needs. Solved
+    jointly, HiGHS took the full 10 s per layer on a 12-storey tower without proving the optimum
+    (the window rows make the LP relaxation fractional; its best: 34 photos a layer); the stages
+    take a fraction of a second for 34-40.
+
     The ILP's budget is a node limit, so the result does not depend on the machine's speed;
     the time limit is only a safety net (if it strikes, the plan may differ between runs,
     and a note says so).
@@ -165,39 +198,26 @@ def solve_min_photos(
     t0 = time.perf_counter()
     need = demand(a, k)
     windows = [w for w in windows if len(w)]
-    greedy = _greedy_cover(a, need, windows)
-    notes: list[str] = []
+    fixed = _stab_windows(a, windows)
+    seen = a[fixed].sum(axis=0) if fixed else np.zeros(a.shape[1], np.int64)
+    residual = np.maximum(need - seen, 0).astype(np.int64)
+    free = a.copy()
+    free[fixed] = False  # a pose already taken serves nothing more
+    greedy = _prune(a, fixed + _greedy_cover(free, residual), need, windows)
     best = np.array(sorted(greedy), dtype=np.int64)
-    rows = np.flatnonzero(need > 0)
-    if (len(rows) or windows) and a.shape[0]:
-        in_windows = np.concatenate(windows) if windows else np.zeros(0, np.int64)
-        useful = np.union1d(np.flatnonzero(a[:, rows].any(axis=1)), in_windows).astype(np.int64)
-        sub = sparse.csr_matrix(a[np.ix_(useful, rows)].T.astype(float))
-        constraints = [LinearConstraint(sub, lb=need[rows].astype(float), ub=np.inf)]
-        if windows:
-            constraints.append(LinearConstraint(_window_rows(windows, useful), lb=1.0, ub=np.inf))
-        res = milp(
-            c=np.ones(len(useful)),
-            constraints=constraints,
-            integrality=np.ones(len(useful)),
-            bounds=Bounds(0, 1),
-            options={"time_limit": time_limit_s, "node_limit": MIN_PHOTOS_NODE_LIMIT, "presolve": True},
-        )
-        if time.perf_counter() - t0 >= time_limit_s:
-            notes.append(f"integer program stopped by the {time_limit_s:.1f} s safety time limit")
-        if res.x is not None:
-            ilp = useful[np.flatnonzero(res.x > 0.5)]
-            if (
-                len(ilp) < len(best)
-                and np.all(a[ilp].sum(axis=0) >= need)
-                and (not windows or _windows_filled(ilp, windows))
-            ):
-                best = np.sort(ilp)
-            bound_photos = getattr(res, "mip_dual_bound", None)
-            if bound_photos is not None and np.isfinite(bound_photos):
-                notes.append(f"photo count {len(best)}, proven lower bound {math.ceil(bound_photos - 1e-6)}")
-        else:
-            notes.append(f"integer program gave no solution in {time_limit_s:.1f} s; greedy cover kept")
+    notes: list[str] = []
+    if a.shape[0]:
+        ilp, bound, more = _cover_ilp(free, residual, time_limit_s)
+        notes += more
+        if ilp is not None:
+            joint = np.array(sorted(_prune(a, fixed + [int(c) for c in ilp], need, windows)), dtype=np.int64)
+            if len(joint) < len(best) and np.all(a[joint].sum(axis=0) >= need):
+                best = joint
+            if bound is not None:
+                notes.append(
+                    f"photo count {len(best)}; K views of what the {len(fixed)} window photos leave: "
+                    f"proven lower bound {math.ceil(bound - 1e-6)} more"
+                )
     lower = float(np.sum(k - need))
     return Selection(best, deficit(a, best, k), lower, "min-photos", time.perf_counter() - t0, tuple(notes))
 
