@@ -90,16 +90,20 @@ def view_windows(
     for i, j in spans:
         members = [c for q in range(i, j + 1) for c in by_pos[int(order[q % n_pos])]]
         if members:
-            out.append(np.array(sorted(members), dtype=np.int64))
+            out.append(np.array(members, dtype=np.int64))
     return _minimal(out)
 
 
 def _minimal(windows: list[npt.NDArray[np.int64]]) -> list[npt.NDArray[np.int64]]:
-    """The windows that contain no other window (a photo in the smaller one serves the larger)."""
-    sets = sorted({tuple(w.tolist()) for w in windows}, key=len)
-    kept: list[frozenset[int]] = []
-    for w in sets:
-        fw = frozenset(w)
-        if not any(k <= fw for k in kept):
-            kept.append(fw)
-    return [np.array(sorted(k), dtype=np.int64) for k in kept]
+    """The windows that contain no other window (a photo in the smaller one serves the larger),
+    in walking order, each with its candidates in walking order (the solver stabs them in turn)."""
+    sets = [frozenset(w.tolist()) for w in windows]
+    by_size = sorted(range(len(windows)), key=lambda i: len(sets[i]))
+    kept: list[int] = []
+    seen: set[frozenset[int]] = set()
+    for i in by_size:
+        if sets[i] in seen or any(sets[k] <= sets[i] for k in kept):
+            continue
+        kept.append(i)
+        seen.add(sets[i])
+    return [windows[i] for i in sorted(kept)]

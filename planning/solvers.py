@@ -46,6 +46,7 @@ SOLVERS = ("min-photos", "greedy", "exact", "ga")
 MIN_PHOTOS_NODE_LIMIT = 300  # branch-and-bound nodes of the default solver's ILP (a deterministic budget)
 EXACT_NODE_LIMIT = 5000  # the same for ``exact``; the time limit is only a safety net
 REFILL_GAIN_FRACTION = 0.8  # kicks refill among poses with at least this share of the best gain
+STAB_TAIL = 0.25  # a view window is stabbed among its farthest quarter of candidates
 ILS_KICKS = 150  # perturbation rounds of the greedy solver's iterated local search
 GA_POPULATION = 60
 GA_MAX_GENERATIONS = 300
@@ -133,22 +134,20 @@ def _prune(
 
 
 def _stab_windows(a: BoolMatrix, windows: Windows) -> list[int]:
-    """A small set of poses hitting every view window: each step takes the pose in most windows
-    not yet hit (the most patches it sees breaks ties). The windows are stretches of one path, so
-    this is the interval-stabbing greedy, within a photo or so of the fewest on a closed loop."""
-    if not windows:
-        return []
-    rows = np.concatenate([np.full(len(w), i) for i, w in enumerate(windows)])
-    cols = np.concatenate(list(windows))
-    inc = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(windows), a.shape[0]))
-    tie = a.sum(axis=1) / (a.shape[1] + 1.0)
-    open_ = np.ones(len(windows))
+    """Poses hitting every view window, the interval-stabbing way: windows in walking order, each
+    one not yet hit gets the pose that sees most among its farthest candidates (its last
+    ``STAB_TAIL`` share), so each photo reaches as far along the path as it can. On a closed
+    loop this is within one photo of the fewest."""
     chosen: list[int] = []
-    while open_.any():
-        score = inc.T @ open_
-        best = int(np.argmax(score + np.where(score > 0, tie, 0.0)))
+    hit = np.zeros(a.shape[0], bool)
+    seen = a.sum(axis=1)
+    for w in windows:
+        if hit[w].any():
+            continue
+        tail = w[int(len(w) * (1.0 - STAB_TAIL)) :]
+        best = int(tail[np.argmax(seen[tail])])
         chosen.append(best)
-        open_[inc[:, best].toarray().ravel() > 0] = 0.0
+        hit[best] = True
     return chosen
 
 
