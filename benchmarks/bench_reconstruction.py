@@ -1,214 +1,333 @@
-"""Reconstruction benchmark: archcapture's plan against an evenly spaced scan and a nadir grid, by real SfM.
+"""Reconstruction benchmark: archcapture's plan against independent baseline surveys, by real SfM.
 
-Run: ``.venv/bin/python benchmarks/bench_reconstruction.py [--sites synthetic-box,synthetic-setback]
-[--width 1200] [--json] [--keep DIR]``. For every site it renders the photos of three plans of the
-ground truth (``reconstruction.render``), reconstructs them with pycolmap (``reconstruction.sfm``)
-and measures them (``reconstruction.measure``):
+Run: ``make bench-reconstruction`` or ``.venv/bin/python benchmarks/bench_reconstruction.py
+[--sites synthetic-box,...] [--plans archcapture,uniform,nadir] [--priors mapper,none]
+[--width 1200] [--json] [--out FILE.json] [--markdown FILE.md] [--img DIR] [--keep DIR]``.
 
-* ``archcapture``: the planner's survey (wall layers and the roof grid);
-* ``uniform``: QGroundControl-Structure-Scan style, the paper's N photos per layer evenly spaced on
-  the plain offset loop at the same distance and altitudes (``planning.evaluate.baseline_photos``),
-  plus the same roof grid as archcapture's, so the two differ only on the walls;
-* ``nadir``: the paper's baseline, a nadir lawnmower at the roof mission's height with the roof
-  mission's overlaps, over the building grown by the flight distance.
+For every site it renders the photos of each plan of the ground truth, reconstructs them with
+pycolmap and measures them (``reconstruction.reconstruct_poses``, the code behind
+``archcapture reconstruct``):
 
-Flight time is estimated the same way for all three (legs at cruise speed, a stop and hold per
-photo) so that the figures compare plans, not estimators. Goals (issue 11): archcapture's
-completeness >= uniform's with <= 60 % of its photos; accuracy >= 2x better than nadir.
-With ``--json`` one JSON object is printed:
-``{"sites": {SITE: {PLAN: {"photos", "registered", "accuracy_mean_m", "accuracy_rms_m", "completeness",
-...}}}}``.
+* ``archcapture``: the planner's survey (``planning.pipeline.plan_survey``);
+* ``uniform``: what practitioners fly, built from the site file alone (``baselines.uniform_survey``:
+  level orbit layers at the site's distance and vertical overlap, a photo every 10 deg / 75 %
+  frontal overlap, a 45 deg orbit over the roof edge, a nadir roof grid at 75/60, unflyable
+  photos dropped); it borrows nothing from the planner;
+* ``nadir``: the mapping flight alone (``baselines.nadir_survey``).
+
+Figures per site and plan: photos, flight time (one estimator for every plan:
+``baselines.flight_time_s``), models, registered share, accuracy median / p90 / p95,
+completeness at 0.05 / 0.1 / 0.2 / 0.5 m for walls and roofs, for each priors mode the API
+offers (``mapper``: the position priors in the mapper; ``none``: priors only to pair and align).
+The seeds are fixed and printed. With ``--json`` one JSON object is printed; ``--out`` writes
+it to a file; ``--from-json`` re-prints the table (and the pictures) of a saved run.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
-import math
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from missions.model import MissionKind, Survey  # noqa: E402
-from planning.evaluate import baseline_photos  # noqa: E402
+from baselines import Baseline, flight_time_s, nadir_survey, uniform_survey  # noqa: E402
+from bench_planning import write_tower_site  # noqa: E402
+
+from missions.site import SiteGeometry, read_site  # noqa: E402
 from planning.pipeline import plan_survey  # noqa: E402
-from planning.scene import Scene, load_scene  # noqa: E402
-from reconstruction.pipeline import DEFAULT_WIDTH_PX, reconstruct_poses, survey_poses  # noqa: E402
+from planning.scene import load_scene  # noqa: E402
+from reconstruction import pipeline as recon  # noqa: E402
 from reconstruction.render import PhotoPose  # noqa: E402
-from reconstruction.report import ReconstructionReport  # noqa: E402
+from reconstruction.sfm import SfmSettings  # noqa: E402
 from reconstruction.truth import load_truth  # noqa: E402
 
-SITES = {
-    "synthetic-box": ROOT / "examples/sites/synthetic-box/site.yaml",  # a tree on the offset path
-    "synthetic-setback": ROOT / "examples/sites/synthetic-setback/site.yaml",  # a neighbour 7 m away
+EXAMPLES = ROOT / "examples" / "sites"
+SITES: dict[str, Callable[[Path], Path]] = {
+    "synthetic-box": lambda _tmp: EXAMPLES / "synthetic-box/site.yaml",  # a tree on the offset path
+    "synthetic-setback": lambda _tmp: EXAMPLES / "synthetic-setback/site.yaml",  # a neighbour 7 m away
+    "tower-12": lambda tmp: write_tower_site(tmp / "tower-12"),  # bench_planning's 36 m tower
+    "helsinki-kamppi": lambda _tmp: EXAMPLES / "helsinki-kamppi/site.yaml",
+    "delft-3dbag": lambda _tmp: EXAMPLES / "delft-3dbag/site.yaml",
+    "denhaag-3dbag-row": lambda _tmp: EXAMPLES / "denhaag-3dbag-row/site.yaml",  # crowded DSM
+    "helsinki-lasipalatsi-dsm": lambda _tmp: EXAMPLES / "helsinki-lasipalatsi-dsm/site.yaml",  # crowded DSM
 }
 PLANS = ("archcapture", "uniform", "nadir")
+PRIORS = ("mapper", "none")
+THRESHOLDS_M = (0.05, 0.1, 0.2, 0.5)  # UrbanScene3D-style completeness thresholds (issue 18)
+SFM_SEED = 0
+RENDER_SEED = 0  # the renderer's texture seed (its default)
 
 
-def roof_poses(survey: Survey) -> list[PhotoPose]:
-    """The roof mission's photos of a survey (shared by archcapture's and the uniform plan)."""
-    return survey_poses(survey, kinds={MissionKind.ROOF})
+# ----------------------------------------------------------------------------- the plans
+def archcapture_poses(site: Path) -> tuple[list[PhotoPose], float]:
+    """The planner's photos in flying order, and the seconds it took to plan them."""
+    t0 = time.perf_counter()
+    survey = plan_survey(load_scene(site))
+    return recon.survey_poses(survey), time.perf_counter() - t0
 
 
-def uniform_poses(scene: Scene, survey: Survey) -> list[PhotoPose]:
-    """Evenly spaced layers (Structure Scan style) plus archcapture's roof grid."""
-    walls = [
-        PhotoPose(f"u{i:04d}.jpg", np.array([p.x, p.y, p.z]), p.heading_deg, p.pitch_deg)
-        for i, p in enumerate(baseline_photos(scene))
-    ]
-    return walls + roof_poses(survey)
+def plan_poses(site: Path, geo: SiteGeometry, plans: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """Every plan's photos, with its flight time estimate and (baselines) the photos dropped."""
+    out: dict[str, dict[str, Any]] = {}
+    for plan in plans:
+        if plan == "archcapture":
+            poses, seconds = archcapture_poses(site)
+            extra: dict[str, Any] = {"plan_s": round(seconds, 1)}
+        else:
+            baseline: Baseline = uniform_survey(geo) if plan == "uniform" else nadir_survey(geo)
+            poses, extra = baseline.poses, {"dropped_unflyable": baseline.dropped}
+        out[plan] = {"poses": poses, "flight_s": round(flight_time_s(poses, geo.site.drone)), **extra}
+    return out
 
 
-def nadir_poses(scene: Scene, survey: Survey) -> list[PhotoPose]:
-    """A nadir lawnmower at the roof mission's height over the building grown by the flight distance."""
-    roof = [m for m in survey.missions if m.kind is MissionKind.ROOF]
-    height = roof[0].altitude_m if roof else scene.building_top_m + scene.plan.roof_height_above_m
-    above = height - scene.building_top_m  # overlaps are kept on the roof, as the roof mission does
-    cam, plan = scene.camera, scene.plan
-    across = 2 * above * math.tan(math.radians(cam.hfov_deg) / 2) * (1 - plan.roof_side_overlap)
-    along = 2 * above * math.tan(math.radians(cam.vfov_deg) / 2) * (1 - plan.roof_front_overlap)
-    from shapely import union_all
-
-    area = union_all([lv.footprint for lv in scene.levels]).buffer(plan.distance_m)
-    x0, y0, x1, y1 = area.bounds
-    poses: list[PhotoPose] = []
-    xs = np.arange(x0, x1 + across / 2, across)
-    for line, x in enumerate(xs):
-        ys = np.arange(y0, y1 + along / 2, along)
-        for y in ys if line % 2 == 0 else ys[::-1]:
-            poses.append(PhotoPose(f"n{len(poses):04d}.jpg", np.array([x, y, height]), 0.0, -90.0))
-    return poses
+# ----------------------------------------------------------------------------- measuring
+def api_priors_modes() -> tuple[str, ...]:
+    """The priors modes the reconstruction API offers (today's: the priors in the mapper only)."""
+    params = inspect.signature(recon.reconstruct_poses).parameters
+    return PRIORS if "priors" in params else ("mapper",)
 
 
-def flight_time_s(poses: list[PhotoPose], survey: Survey) -> float:
-    """Legs between photos at cruise speed plus a stop and hold per photo (one estimator for all plans)."""
-    drone = survey.drone
-    path = np.array([p.position for p in poses])
-    legs = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
-    return legs / drone.cruise_speed_m_s + len(poses) * (drone.photo_hold_s + drone.waypoint_overhead_s)
+def _extra_figures(out: Path, truth: Any, poses: list[PhotoPose]) -> dict[str, Any]:
+    """Accuracy p90 and completeness at every threshold, from the models the check wrote to ``out``.
+
+    The models are read back from ``out/sfm/sparse`` and aligned to where the photos were
+    rendered, with the same code the check uses (``reconstruction.sfm`` / ``measure``).
+    """
+    import pycolmap
+    import trimesh
+
+    from reconstruction import measure
+    from reconstruction.sfm import _model
+
+    names = [p.name for p in poses]
+    positions = np.array([p.position for p in poses], dtype=float)
+    models = []
+    for folder in sorted((out / "sfm" / "sparse").glob("*")):
+        if folder.is_dir():
+            models.append(_model(pycolmap.Reconstruction(str(folder)), names, positions))
+    figures: dict[str, Any] = {}
+    for t in THRESHOLDS_M:
+        c = measure.completeness(models, truth, tolerance_m=t)
+        figures[f"wall_{t:g}"], figures[f"roof_{t:g}"] = c.wall, c.roof
+    points = np.concatenate([m.points for m in models if m.aligned]) if models else np.zeros((0, 3))
+    low, high = truth.building_bounds[0] - 1.0, truth.building_bounds[1] + 1.0
+    points = points[np.all((points >= low) & (points <= high), axis=1)] if len(points) else points
+    if len(points):
+        _, d, _ = trimesh.proximity.closest_point(truth.scene_mesh, points)
+        figures["accuracy_p90_m"] = float(np.percentile(d, 90))
+    else:
+        figures["accuracy_p90_m"] = None
+    return figures
 
 
-def run_site(name: str, site: Path, width_px: int, keep: Path) -> dict[str, ReconstructionReport]:
-    scene = load_scene(site)
-    survey = plan_survey(scene)
+def measure_plan(truth: Any, camera: Any, poses: list[PhotoPose], out: Path, width: int, priors: str) -> dict:
+    """One reconstruction check of ``poses``; the report's figures plus p90 and every threshold."""
+    kwargs: dict[str, Any] = {"width_px": width, "settings": SfmSettings(seed=SFM_SEED), "poses_from": "bench"}
+    if "priors" in inspect.signature(recon.reconstruct_poses).parameters:
+        kwargs["priors"] = priors
+    t0 = time.perf_counter()
+    report = recon.reconstruct_poses(truth, camera, poses, out, **kwargs)
+    row = report.model_dump()
+    row.update(_extra_figures(out, truth, poses))
+    row["total_s"] = round(time.perf_counter() - t0, 1)
+    return row
+
+
+def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
+    site = SITES[name](tmp)
+    geo = read_site(site)
     truth = load_truth(site)
-    plans = {
-        "archcapture": survey_poses(survey),
-        "uniform": uniform_poses(scene, survey),
-        "nadir": nadir_poses(scene, survey),
-    }
-    reports = {}
-    for plan, poses in plans.items():
-        t0 = time.perf_counter()
-        report = reconstruct_poses(
-            truth, survey.camera, poses, keep / name / plan, width_px=width_px, poses_from=plan
-        )
-        reports[plan] = report.model_copy(
-            update={
-                "times_s": {
-                    **report.times_s,
-                    "total_s": round(time.perf_counter() - t0, 1),
-                    "flight_s": round(flight_time_s(poses, survey), 0),
-                }
-            }
-        )
-        print(f"  {name} {plan}: {len(poses)} photos, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-    return reports
+    camera = geo.site.camera.to_camera()
+    result: dict[str, Any] = {}
+    for plan, p in plan_poses(site, geo, tuple(args.plans)).items():
+        entry = {k: v for k, v in p.items() if k != "poses"} | {"photos": len(p["poses"]), "runs": {}}
+        for priors in args.priors:
+            out = args.keep / name / plan / priors
+            t0 = time.perf_counter()
+            entry["runs"][priors] = measure_plan(truth, camera, p["poses"], out, args.width, priors)
+            print(f"  {name} {plan} priors={priors}: {len(p['poses'])} photos, "
+                  f"{time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+        entry["positions"] = [[round(float(c), 2) for c in q.position] for q in p["poses"]]
+        result[plan] = entry
+    return result
 
 
+# ----------------------------------------------------------------------------- output
 def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f} %"
+    return "-" if x is None else f"{100 * x:.1f}"
 
 
 def _cm(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.1f}"
 
 
-def table(results: dict[str, dict[str, ReconstructionReport]]) -> str:
-    head = (
-        "| site | plan | photos | flight (est.) | registered | models (sizes) | camera error median | "
-        "accuracy mean / RMS / p95 / median (cm) | surface to points mean (cm) | "
-        "completeness wall / roof / all |\n"
-        "|---|---|---|---|---|---|---|---|---|---|"
-    )
-    rows = [head]
+def table(results: dict[str, Any]) -> str:
+    """One markdown row per site, plan and priors mode."""
+    thresholds = " / ".join(f"{t:g}" for t in THRESHOLDS_M)
+    rows = [
+        f"| site | plan | priors | photos | flight (est.) | models (sizes) | registered | "
+        f"accuracy median / p90 / p95 (cm) | wall completeness at {thresholds} m (%) | "
+        f"roof completeness at {thresholds} m (%) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for site, plans in results.items():
-        for plan, r in plans.items():
-            rows.append(
-                f"| {site} | {plan} | {r.photos} | {r.times_s['flight_s'] / 60:.1f} min | "
-                f"{_pct(r.registered)} | "
-                f"{r.models} ({', '.join(map(str, r.model_sizes))}) | {_cm(r.camera_error_median_m)} cm | "
-                f"{_cm(r.accuracy_mean_m)} / {_cm(r.accuracy_rms_m)} / {_cm(r.accuracy_p95_m)} / "
-                f"{_cm(r.accuracy_median_m)} | {_cm(r.surface_distance_mean_m)} | "
-                f"{_pct(r.completeness_wall)} / {_pct(r.completeness_roof)} / "
-                f"{_pct(r.completeness)} |"
-            )
+        for plan, e in plans.items():
+            for priors, r in e["runs"].items():
+                sizes = ", ".join(map(str, r["model_sizes"][:6])) + (", ..." if len(r["model_sizes"]) > 6 else "")
+                walls = " / ".join(_pct(r.get(f"wall_{t:g}")) for t in THRESHOLDS_M)
+                roofs = " / ".join(_pct(r.get(f"roof_{t:g}")) for t in THRESHOLDS_M)
+                rows.append(
+                    f"| {site} | {plan} | {priors} | {e['photos']} | {e['flight_s'] / 60:.1f} min | "
+                    f"{r['models']} ({sizes}) | {_pct(r['registered'])} % | "
+                    f"{_cm(r['accuracy_median_m'])} / {_cm(r.get('accuracy_p90_m'))} / "
+                    f"{_cm(r['accuracy_p95_m'])} | {walls} | {roofs} |"
+                )
     return "\n".join(rows)
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sites", default=",".join(SITES), help="comma-separated: " + ", ".join(SITES))
-    parser.add_argument("--width", type=int, default=DEFAULT_WIDTH_PX, help="rendered image width in px")
-    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    parser.add_argument("--keep", type=Path, default=None, help="keep photos and models in this new folder")
-    parser.add_argument("--from-json", type=Path, default=None, help="print the table of a saved --json run")
-    args = parser.parse_args()
-    if args.from_json is not None:
-        saved = json.loads(args.from_json.read_text(encoding="utf-8"))["sites"]
-        results = {
-            s: {p: ReconstructionReport.model_validate(r) for p, r in ps.items()} for s, ps in saved.items()
-        }
-        print(table(results))
-        summary(results)
-        return 0
-    names = [s for s in args.sites.split(",") if s]
-    unknown = [s for s in names if s not in SITES]
-    if unknown:
-        print(
-            f"bench_reconstruction: error: unknown site {unknown[0]}; valid: {', '.join(SITES)}",
-            file=sys.stderr,
-        )
-        return 2
-    with tempfile.TemporaryDirectory(prefix="bench-recon-") as tmp:
-        keep = args.keep or Path(tmp)
-        results = {name: run_site(name, SITES[name], args.width, keep) for name in names}
-    if args.json:
-        out = {
-            "sites": {site: {p: r.model_dump() for p, r in plans.items()} for site, plans in results.items()}
-        }
-        print(json.dumps(out, indent=1))
-        return 0
-    print(table(results))
-    summary(results)
-    return 0
-
-
-def summary(results: dict[str, dict[str, ReconstructionReport]]) -> None:
-    """The two goals of the issue, site by site."""
+def summary(results: dict[str, Any]) -> str:
+    """Issue 18's Done-when, site by site: archcapture against the uniform survey."""
+    lines = []
     for site, plans in results.items():
-        a, u, n = (plans[p] for p in PLANS)
-        ratio = a.photos / u.photos
-        print(
-            f"\n{site}: archcapture uses {100 * ratio:.0f} % of the uniform plan's photos (goal <= 60 %); "
-            f"completeness {_pct(a.completeness)} vs {_pct(u.completeness)} (goal >=)"
-        )
-        if a.surface_distance_mean_m and n.surface_distance_mean_m:
-            print(
-                f"{site}: surface-to-points mean nadir / archcapture = "
-                f"{n.surface_distance_mean_m / a.surface_distance_mean_m:.1f}x"
+        if "archcapture" not in plans or "uniform" not in plans:
+            continue
+        a, u = plans["archcapture"], plans["uniform"]
+        for priors in a["runs"]:
+            if priors not in u["runs"]:
+                continue
+            ra, ru = a["runs"][priors], u["runs"][priors]
+            wall = (ra.get("wall_0.2") or 0) - (ru.get("wall_0.2") or 0)
+            roof = (ra.get("roof_0.2") or 0) - (ru.get("roof_0.2") or 0)
+            lines.append(
+                f"{site} (priors {priors}): photos {100 * a['photos'] / max(1, u['photos']):.0f} % of uniform "
+                f"(goal <= 60), flight {100 * a['flight_s'] / max(1, u['flight_s']):.0f} % (goal <= 70), "
+                f"models {ra['models']} vs {ru['models']} (goal 1), wall at 0.2 m {100 * wall:+.1f} pts, "
+                f"roof {100 * roof:+.1f} pts (goal >= -1)"
             )
-        if a.accuracy_mean_m and n.accuracy_mean_m:
-            print(
-                f"{site}: accuracy mean nadir / archcapture = "
-                f"{n.accuracy_mean_m / a.accuracy_mean_m:.1f}x (goal >= 2x)"
-            )
+    return "\n".join(lines)
+
+
+def pictures(results: dict[str, Any], img: Path, sites_tmp: Path) -> list[Path]:
+    """Per site: the plans' photo positions over the footprint (plan view and side view)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import shapely
+
+    img.mkdir(parents=True, exist_ok=True)
+    written = []
+    colours = {"archcapture": "tab:red", "uniform": "tab:blue", "nadir": "tab:green"}
+    for site, plans in results.items():
+        geo = read_site(SITES[site](sites_tmp))
+        fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.5))
+        parts = [(p.footprint, "0.35") for p in geo.building] + [(p.footprint, "0.75") for p in geo.obstacles]
+        for geom, grey in parts:
+            for poly in getattr(geom, "geoms", [geom]):
+                top.fill(*np.asarray(poly.exterior.coords).T, color=grey, lw=0)
+        for plan, e in plans.items():
+            xyz = np.asarray(e["positions"], dtype=float).reshape(-1, 3)
+            top.scatter(xyz[:, 0], xyz[:, 1], s=4, color=colours.get(plan, "k"), label=f"{plan} ({len(xyz)})")
+            side.scatter(xyz[:, 0], xyz[:, 2], s=4, color=colours.get(plan, "k"))
+        foot = shapely.union_all([p.footprint for p in geo.building]) if geo.building else None
+        if foot is not None:
+            x0, _, x1, _ = foot.bounds
+            for p in geo.building:
+                side.fill_between([p.footprint.bounds[0], p.footprint.bounds[2]], p.min_height_m, p.height_m,
+                                  color="0.35", lw=0)
+            side.set_xlim(x0 - 40, x1 + 40)
+        top.set_aspect("equal")
+        top.set_title(f"{site}: photo positions (plan view)")
+        side.set_title("side view (x, z)")
+        top.legend(fontsize=7, loc="upper right")
+        for ax in (top, side):
+            ax.set_xlabel("x (m east)")
+        top.set_ylabel("y (m north)")
+        side.set_ylabel("z (m)")
+        fig.tight_layout()
+        path = img / f"recon-bench-{site}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def _args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--sites", default=",".join(SITES), help="comma-separated: " + ", ".join(SITES))
+    parser.add_argument("--plans", default=",".join(PLANS), help="comma-separated: " + ", ".join(PLANS))
+    parser.add_argument("--priors", default=None, help="comma-separated: mapper, none (default: all offered)")
+    parser.add_argument("--width", type=int, default=recon.DEFAULT_WIDTH_PX, help="rendered image width in px")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON object to this file")
+    parser.add_argument("--markdown", type=Path, default=None, help="also write the table to this file")
+    parser.add_argument("--img", type=Path, default=None, help="write one picture per site into this folder")
+    parser.add_argument("--keep", type=Path, default=None, help="keep photos and models in this new folder")
+    parser.add_argument("--from-json", type=Path, default=None, help="print the table of a saved run")
+    return parser.parse_args(argv)
+
+
+def _check(args: argparse.Namespace) -> str | None:
+    """The first bad argument, as one line, or None."""
+    args.sites = [s for s in args.sites.split(",") if s]
+    args.plans = [p for p in args.plans.split(",") if p]
+    offered = api_priors_modes()
+    args.priors = [p for p in (args.priors or ",".join(offered)).split(",") if p]
+    for given, valid, what in ((args.sites, SITES, "site"), (args.plans, PLANS, "plan"), (args.priors, offered, "priors")):
+        bad = [g for g in given if g not in valid]
+        if bad:
+            return f"unknown {what} {bad[0]}; valid: {', '.join(valid)}"
+    return None
+
+
+def _emit(results: dict[str, Any], meta: dict[str, Any], args: argparse.Namespace, tmp: Path) -> None:
+    blob = {"meta": meta, "sites": results}
+    if args.out is not None:
+        args.out.write_text(json.dumps(blob, indent=1) + "\n", encoding="utf-8")
+    text = table(results) + "\n\n" + summary(results)
+    if args.markdown is not None:
+        args.markdown.write_text(text + "\n", encoding="utf-8")
+    if args.img is not None:
+        for path in pictures(results, args.img, tmp):
+            print(f"  wrote {path}", file=sys.stderr)
+    print(json.dumps(blob, indent=1) if args.json else text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _args(argv)
+    with tempfile.TemporaryDirectory(prefix="bench-recon-") as tmp_name:
+        tmp = Path(tmp_name)
+        if args.from_json is not None:
+            saved = json.loads(args.from_json.read_text(encoding="utf-8"))
+            _emit(saved["sites"], saved.get("meta", {}), args, tmp)
+            return 0
+        problem = _check(args)
+        if problem:
+            print(f"bench_reconstruction: error: {problem}", file=sys.stderr)
+            return 2
+        args.keep = args.keep or tmp / "runs"
+        meta = {"sfm_seed": SFM_SEED, "render_seed": RENDER_SEED, "width_px": args.width,
+                "priors_offered": list(api_priors_modes()), "thresholds_m": list(THRESHOLDS_M)}
+        print(f"bench_reconstruction: seeds sfm={SFM_SEED} render={RENDER_SEED}; width {args.width} px; "
+              f"priors {', '.join(args.priors)}", file=sys.stderr, flush=True)
+        results = {}
+        for name in args.sites:
+            results[name] = run_site(name, args, tmp)
+            if args.out is not None:  # a long run keeps what it has measured so far
+                args.out.write_text(json.dumps({"meta": meta, "sites": results}, indent=1) + "\n", encoding="utf-8")
+        _emit(results, meta, args, tmp)
+    return 0
 
 
 if __name__ == "__main__":
