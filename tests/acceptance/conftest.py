@@ -1,0 +1,27 @@
+"""The ``unseen`` acceptance run is opt-in: its tests are deselected unless ``-m`` names the marker."""
+
+from __future__ import annotations
+
+import pytest
+
+
+def _wanted(config: pytest.Config) -> bool:
+    return "unseen" in (config.getoption("markexpr") or "")
+
+
+def pytest_report_header(config: pytest.Config) -> str | None:
+    """Print the seeds drawn for this run, so a failure can be replayed."""
+    if not _wanted(config):
+        return None
+    import test_random_sites
+
+    return f"unseen seeds: {','.join(map(str, test_random_sites.SEEDS))} (replay: {test_random_sites.SEEDS_ENV}=...)"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if _wanted(config):
+        return
+    drop = [item for item in items if item.get_closest_marker("unseen")]
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = [item for item in items if not item.get_closest_marker("unseen")]
