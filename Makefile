@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: demo test install mosquitto chromium exiftool osmesa bench clean
+.PHONY: demo test install mosquitto chromium exiftool osmesa bench bench-reconstruction clean
 
 $(STAMP): pyproject.toml
 	@# a fresh Debian has python3 without venv/ensurepip (package python3-venv)
@@ -57,6 +57,14 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_planning.py
 	$(BIN)/python benchmarks/bench_executor.py
 	$(BIN)/python benchmarks/bench_reconstruction.py
+
+# The reconstruction benchmark (issue 18): archcapture's plan against independent baseline surveys on 7
+# sites, by real SfM. Long (about 10-30 min per site on 2 shared cores), so outside CI and `make test`.
+# e.g. make bench-reconstruction BENCH_RECON_ARGS="--sites synthetic-box,denhaag-3dbag-row --width 800"
+BENCH_RECON_ARGS ?=
+bench-reconstruction: $(STAMP)
+	$(BIN)/python benchmarks/bench_reconstruction.py --out docs/reconstruction-benchmark.json \
+	  --markdown docs/reconstruction-benchmark-table.md --img docs/img $(BENCH_RECON_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

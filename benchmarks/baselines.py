@@ -108,7 +108,9 @@ def _orbit_step_m(loop: shapely.LinearRing, image_width_m: float) -> float:
     return min(radius * math.radians(ORBIT_STEP_DEG), image_width_m * (1 - FRONT_OVERLAP))
 
 
-def layer_heights(base_m: float, top_m: float, camera: Camera, distance_m: float, overlap: float) -> FloatArray:
+def layer_heights(
+    base_m: float, top_m: float, camera: Camera, distance_m: float, overlap: float
+) -> FloatArray:
     """Level-camera layer heights: the first sees the wall's foot, the last its top, neighbours
     share ``overlap`` of the image height on the wall."""
     image_h = camera.footprint_m(distance_m)[1]
@@ -133,7 +135,9 @@ def _wall_orbits(geo: SiteGeometry, camera: Camera, start: int) -> list[PhotoPos
             near = shapely.get_coordinates(shapely.shortest_line(shapely.points(xy), outline))[1::2]
             heading = _compass(near[:, 0] - xy[:, 0], near[:, 1] - xy[:, 1])
             for p, h in zip(xy, heading, strict=True):
-                poses.append(PhotoPose(f"b{start + len(poses):04d}.jpg", np.array([p[0], p[1], z]), float(h), 0.0))
+                poses.append(
+                    PhotoPose(f"b{start + len(poses):04d}.jpg", np.array([p[0], p[1], z]), float(h), 0.0)
+                )
     return poses
 
 
@@ -149,12 +153,16 @@ def _oblique_orbit(geo: SiteGeometry, camera: Camera, start: int) -> list[PhotoP
         xy = _ring_points(loop, _orbit_step_m(loop, width))
         heading = _compass(centre.x - xy[:, 0], centre.y - xy[:, 1])
         for p, h in zip(xy, heading, strict=True):
-            pose = PhotoPose(f"b{start + len(poses):04d}.jpg", np.array([p[0], p[1], z]), float(h), OBLIQUE_PITCH_DEG)
+            pose = PhotoPose(
+                f"b{start + len(poses):04d}.jpg", np.array([p[0], p[1], z]), float(h), OBLIQUE_PITCH_DEG
+            )
             poses.append(pose)
     return poses
 
 
-def _nadir_grid(area: shapely.Geometry, z: float, above_m: float, camera: Camera, start: int) -> list[PhotoPose]:
+def _nadir_grid(
+    area: shapely.Geometry, z: float, above_m: float, camera: Camera, start: int
+) -> list[PhotoPose]:
     """A lawnmower over ``area``'s minimum rotated rectangle, lines along its long side."""
     across = camera.footprint_m(above_m)[0] * (1 - NADIR_SIDE)  # the image's long side across the lines
     along = camera.footprint_m(above_m)[1] * (1 - NADIR_FRONT)
@@ -219,8 +227,10 @@ def flyable(geo: SiteGeometry, poses: list[PhotoPose]) -> npt.NDArray[np.bool_]:
 def _keep_flyable(geo: SiteGeometry, poses: list[PhotoPose]) -> Baseline:
     ok = flyable(geo, poses)
     kept = [p for p, good in zip(poses, ok, strict=True) if good]
-    return Baseline([PhotoPose(f"b{i:04d}.jpg", p.position, p.heading_deg, p.pitch_deg) for i, p in enumerate(kept)],
-                    int((~ok).sum()))
+    return Baseline(
+        [PhotoPose(f"b{i:04d}.jpg", p.position, p.heading_deg, p.pitch_deg) for i, p in enumerate(kept)],
+        int((~ok).sum()),
+    )
 
 
 # ----------------------------------------------------------------------------- the surveys
@@ -231,8 +241,13 @@ def uniform_survey(geo: SiteGeometry) -> Baseline:
     walls = _wall_orbits(geo, camera, 0)
     oblique = _oblique_orbit(geo, camera, len(walls))
     top = _top_m(geo)
-    roof = _nadir_grid(_footprint(geo), top + plan.roof_height_above_m, plan.roof_height_above_m, camera,
-                       len(walls) + len(oblique))
+    roof = _nadir_grid(
+        _footprint(geo),
+        top + plan.roof_height_above_m,
+        plan.roof_height_above_m,
+        camera,
+        len(walls) + len(oblique),
+    )
     return _keep_flyable(geo, walls + oblique + roof)
 
 

@@ -1,12 +1,13 @@
 """Reconstruction benchmark: archcapture's plan against independent baseline surveys, by real SfM.
 
 Run: ``make bench-reconstruction`` or ``.venv/bin/python benchmarks/bench_reconstruction.py
-[--sites synthetic-box,...] [--plans archcapture,uniform,nadir] [--priors mapper,none]
+[--sites synthetic-box,...] [--plans archcapture,uniform,nadir] [--priors mapper,none] [--ideal]
 [--width 1200] [--json] [--out FILE.json] [--markdown FILE.md] [--img DIR] [--keep DIR]``.
 
 For every site it renders the photos of each plan of the ground truth, reconstructs them with
-pycolmap and measures them (``reconstruction.reconstruct_poses``, the code behind
-``archcapture reconstruct``):
+pycolmap and measures them with ``reconstruction.reconstruct_poses``, the code behind
+``archcapture reconstruct``, realistic by default (photos at the planned poses plus an execution
+error, GNSS-like priors, sun and sensor noise; ``--ideal``: the old exact check):
 
 * ``archcapture``: the planner's survey (``planning.pipeline.plan_survey``);
 * ``uniform``: what practitioners fly, built from the site file alone (``baselines.uniform_survey``:
@@ -15,18 +16,17 @@ pycolmap and measures them (``reconstruction.reconstruct_poses``, the code behin
   photos dropped); it borrows nothing from the planner;
 * ``nadir``: the mapping flight alone (``baselines.nadir_survey``).
 
-Figures per site and plan: photos, flight time (one estimator for every plan:
+Figures per site, plan and priors mode (``mapper``: the position priors in the mapper; ``none``:
+priors only to pair and align): photos, flight time (one estimator for every plan:
 ``baselines.flight_time_s``), models, registered share, accuracy median / p90 / p95,
-completeness at 0.05 / 0.1 / 0.2 / 0.5 m for walls and roofs, for each priors mode the API
-offers (``mapper``: the position priors in the mapper; ``none``: priors only to pair and align).
-The seeds are fixed and printed. With ``--json`` one JSON object is printed; ``--out`` writes
-it to a file; ``--from-json`` re-prints the table (and the pictures) of a saved run.
+completeness at 0.05 / 0.1 / 0.2 / 0.5 m for walls and roofs. The seeds are fixed and printed.
+With ``--json`` one JSON object is printed; ``--out`` writes it to a file (after every site);
+``--from-json`` re-prints the table (and the pictures) of a saved run.
 """
 
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 import tempfile
@@ -43,12 +43,14 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from baselines import Baseline, flight_time_s, nadir_survey, uniform_survey  # noqa: E402
 from bench_planning import write_tower_site  # noqa: E402
+from reconstruction.realism import CheckOptions  # noqa: E402
 
 from missions.site import SiteGeometry, read_site  # noqa: E402
 from planning.pipeline import plan_survey  # noqa: E402
 from planning.scene import load_scene  # noqa: E402
 from reconstruction import pipeline as recon  # noqa: E402
 from reconstruction.render import PhotoPose  # noqa: E402
+from reconstruction.report import MappingFigures  # noqa: E402
 from reconstruction.sfm import SfmSettings  # noqa: E402
 from reconstruction.truth import load_truth  # noqa: E402
 
@@ -65,8 +67,8 @@ SITES: dict[str, Callable[[Path], Path]] = {
 PLANS = ("archcapture", "uniform", "nadir")
 PRIORS = ("mapper", "none")
 THRESHOLDS_M = (0.05, 0.1, 0.2, 0.5)  # UrbanScene3D-style completeness thresholds (issue 18)
-SFM_SEED = 0
-RENDER_SEED = 0  # the renderer's texture seed (its default)
+SFM_SEED = 0  # pycolmap's random seed
+CHECK_SEED = 0  # the check's seed: textures, execution error, GNSS error of the priors, sensor noise
 
 
 # ----------------------------------------------------------------------------- the plans
@@ -92,56 +94,58 @@ def plan_poses(site: Path, geo: SiteGeometry, plans: tuple[str, ...]) -> dict[st
 
 
 # ----------------------------------------------------------------------------- measuring
-def api_priors_modes() -> tuple[str, ...]:
-    """The priors modes the reconstruction API offers (today's: the priors in the mapper only)."""
-    params = inspect.signature(recon.reconstruct_poses).parameters
-    return PRIORS if "priors" in params else ("mapper",)
+def check_options(ideal: bool, priors: list[str]) -> CheckOptions:
+    """The reconstruction check's options: realistic (its defaults) or ideal, every priors mode asked."""
+    mode = "both" if len(priors) > 1 else priors[0]
+    return (
+        CheckOptions.ideal_mode(priors=mode, seed=CHECK_SEED)
+        if ideal
+        else CheckOptions(priors=mode, seed=CHECK_SEED)
+    )
 
 
-def _extra_figures(out: Path, truth: Any, poses: list[PhotoPose]) -> dict[str, Any]:
-    """Accuracy p90 and completeness at every threshold, from the models the check wrote to ``out``.
-
-    The models are read back from ``out/sfm/sparse`` and aligned to where the photos were
-    rendered, with the same code the check uses (``reconstruction.sfm`` / ``measure``).
-    """
-    import pycolmap
-    import trimesh
-
-    from reconstruction import measure
-    from reconstruction.sfm import _model
-
-    names = [p.name for p in poses]
-    positions = np.array([p.position for p in poses], dtype=float)
-    models = []
-    for folder in sorted((out / "sfm" / "sparse").glob("*")):
-        if folder.is_dir():
-            models.append(_model(pycolmap.Reconstruction(str(folder)), names, positions))
-    figures: dict[str, Any] = {}
+def _row(m: MappingFigures) -> dict[str, Any]:
+    """The benchmark's figures of one mapping."""
+    row: dict[str, Any] = {
+        k: getattr(m, k)
+        for k in (
+            "registered",
+            "models",
+            "model_sizes",
+            "accuracy_median_m",
+            "accuracy_p90_m",
+            "accuracy_p95_m",
+            "camera_error_median_m",
+            "georeference_error_median_m",
+            "points",
+        )
+    }
     for t in THRESHOLDS_M:
-        c = measure.completeness(models, truth, tolerance_m=t)
-        figures[f"wall_{t:g}"], figures[f"roof_{t:g}"] = c.wall, c.roof
-    points = np.concatenate([m.points for m in models if m.aligned]) if models else np.zeros((0, 3))
-    low, high = truth.building_bounds[0] - 1.0, truth.building_bounds[1] + 1.0
-    points = points[np.all((points >= low) & (points <= high), axis=1)] if len(points) else points
-    if len(points):
-        _, d, _ = trimesh.proximity.closest_point(truth.scene_mesh, points)
-        figures["accuracy_p90_m"] = float(np.percentile(d, 90))
-    else:
-        figures["accuracy_p90_m"] = None
-    return figures
-
-
-def measure_plan(truth: Any, camera: Any, poses: list[PhotoPose], out: Path, width: int, priors: str) -> dict:
-    """One reconstruction check of ``poses``; the report's figures plus p90 and every threshold."""
-    kwargs: dict[str, Any] = {"width_px": width, "settings": SfmSettings(seed=SFM_SEED), "poses_from": "bench"}
-    if "priors" in inspect.signature(recon.reconstruct_poses).parameters:
-        kwargs["priors"] = priors
-    t0 = time.perf_counter()
-    report = recon.reconstruct_poses(truth, camera, poses, out, **kwargs)
-    row = report.model_dump()
-    row.update(_extra_figures(out, truth, poses))
-    row["total_s"] = round(time.perf_counter() - t0, 1)
+        c = m.at(t)
+        row[f"wall_{t:g}"], row[f"roof_{t:g}"] = c.walls, c.roofs
     return row
+
+
+def measure_plan(
+    truth: Any, camera: Any, poses: list[PhotoPose], out: Path, args: argparse.Namespace
+) -> dict:
+    """One reconstruction check of ``poses`` (every priors mode asked): figures per mode, and the times."""
+    t0 = time.perf_counter()
+    report = recon.reconstruct_poses(
+        truth,
+        camera,
+        poses,
+        out,
+        width_px=args.width,
+        settings=SfmSettings(seed=SFM_SEED),
+        poses_from="bench",
+        options=check_options(args.ideal, args.priors),
+    )
+    return {
+        "runs": {m.priors: _row(m) for m in report.results},
+        "settings": report.settings.model_dump(),
+        "times_s": report.times_s | {"total_s": round(time.perf_counter() - t0, 1)},
+    }
 
 
 def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
@@ -151,13 +155,14 @@ def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     camera = geo.site.camera.to_camera()
     result: dict[str, Any] = {}
     for plan, p in plan_poses(site, geo, tuple(args.plans)).items():
-        entry = {k: v for k, v in p.items() if k != "poses"} | {"photos": len(p["poses"]), "runs": {}}
-        for priors in args.priors:
-            out = args.keep / name / plan / priors
-            t0 = time.perf_counter()
-            entry["runs"][priors] = measure_plan(truth, camera, p["poses"], out, args.width, priors)
-            print(f"  {name} {plan} priors={priors}: {len(p['poses'])} photos, "
-                  f"{time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+        entry = {k: v for k, v in p.items() if k != "poses"} | {"photos": len(p["poses"])}
+        t0 = time.perf_counter()
+        entry |= measure_plan(truth, camera, p["poses"], args.keep / name / plan, args)
+        print(
+            f"  {name} {plan}: {len(p['poses'])} photos, {time.perf_counter() - t0:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
         entry["positions"] = [[round(float(c), 2) for c in q.position] for q in p["poses"]]
         result[plan] = entry
     return result
@@ -184,7 +189,9 @@ def table(results: dict[str, Any]) -> str:
     for site, plans in results.items():
         for plan, e in plans.items():
             for priors, r in e["runs"].items():
-                sizes = ", ".join(map(str, r["model_sizes"][:6])) + (", ..." if len(r["model_sizes"]) > 6 else "")
+                sizes = ", ".join(map(str, r["model_sizes"][:6])) + (
+                    ", ..." if len(r["model_sizes"]) > 6 else ""
+                )
                 walls = " / ".join(_pct(r.get(f"wall_{t:g}")) for t in THRESHOLDS_M)
                 roofs = " / ".join(_pct(r.get(f"roof_{t:g}")) for t in THRESHOLDS_M)
                 rows.append(
@@ -210,7 +217,8 @@ def summary(results: dict[str, Any]) -> str:
             wall = (ra.get("wall_0.2") or 0) - (ru.get("wall_0.2") or 0)
             roof = (ra.get("roof_0.2") or 0) - (ru.get("roof_0.2") or 0)
             lines.append(
-                f"{site} (priors {priors}): photos {100 * a['photos'] / max(1, u['photos']):.0f} % of uniform "
+                f"{site} (priors {priors}): photos {100 * a['photos'] / max(1, u['photos']):.0f} % of "
+                f"uniform "
                 f"(goal <= 60), flight {100 * a['flight_s'] / max(1, u['flight_s']):.0f} % (goal <= 70), "
                 f"models {ra['models']} vs {ru['models']} (goal 1), wall at 0.2 m {100 * wall:+.1f} pts, "
                 f"roof {100 * roof:+.1f} pts (goal >= -1)"
@@ -244,8 +252,13 @@ def pictures(results: dict[str, Any], img: Path, sites_tmp: Path) -> list[Path]:
         if foot is not None:
             x0, _, x1, _ = foot.bounds
             for p in geo.building:
-                side.fill_between([p.footprint.bounds[0], p.footprint.bounds[2]], p.min_height_m, p.height_m,
-                                  color="0.35", lw=0)
+                side.fill_between(
+                    [p.footprint.bounds[0], p.footprint.bounds[2]],
+                    p.min_height_m,
+                    p.height_m,
+                    color="0.35",
+                    lw=0,
+                )
             side.set_xlim(x0 - 40, x1 + 40)
         top.set_aspect("equal")
         top.set_title(f"{site}: photo positions (plan view)")
@@ -268,7 +281,12 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--sites", default=",".join(SITES), help="comma-separated: " + ", ".join(SITES))
     parser.add_argument("--plans", default=",".join(PLANS), help="comma-separated: " + ", ".join(PLANS))
     parser.add_argument("--priors", default=None, help="comma-separated: mapper, none (default: all offered)")
-    parser.add_argument("--width", type=int, default=recon.DEFAULT_WIDTH_PX, help="rendered image width in px")
+    parser.add_argument(
+        "--ideal", action="store_true", help="the ideal check (exact poses and priors, flat light)"
+    )
+    parser.add_argument(
+        "--width", type=int, default=recon.DEFAULT_WIDTH_PX, help="rendered image width in px"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON object to this file")
     parser.add_argument("--markdown", type=Path, default=None, help="also write the table to this file")
@@ -282,9 +300,12 @@ def _check(args: argparse.Namespace) -> str | None:
     """The first bad argument, as one line, or None."""
     args.sites = [s for s in args.sites.split(",") if s]
     args.plans = [p for p in args.plans.split(",") if p]
-    offered = api_priors_modes()
-    args.priors = [p for p in (args.priors or ",".join(offered)).split(",") if p]
-    for given, valid, what in ((args.sites, SITES, "site"), (args.plans, PLANS, "plan"), (args.priors, offered, "priors")):
+    args.priors = [p for p in (args.priors or ",".join(PRIORS)).split(",") if p]
+    for given, valid, what in (
+        (args.sites, SITES, "site"),
+        (args.plans, PLANS, "plan"),
+        (args.priors, PRIORS, "priors"),
+    ):
         bad = [g for g in given if g not in valid]
         if bad:
             return f"unknown {what} {bad[0]}; valid: {', '.join(valid)}"
@@ -317,15 +338,27 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench_reconstruction: error: {problem}", file=sys.stderr)
             return 2
         args.keep = args.keep or tmp / "runs"
-        meta = {"sfm_seed": SFM_SEED, "render_seed": RENDER_SEED, "width_px": args.width,
-                "priors_offered": list(api_priors_modes()), "thresholds_m": list(THRESHOLDS_M)}
-        print(f"bench_reconstruction: seeds sfm={SFM_SEED} render={RENDER_SEED}; width {args.width} px; "
-              f"priors {', '.join(args.priors)}", file=sys.stderr, flush=True)
+        meta = {
+            "sfm_seed": SFM_SEED,
+            "check_seed": CHECK_SEED,
+            "width_px": args.width,
+            "ideal": args.ideal,
+            "priors": args.priors,
+            "thresholds_m": list(THRESHOLDS_M),
+        }
+        print(
+            f"bench_reconstruction: seeds sfm={SFM_SEED} check={CHECK_SEED}; width {args.width} px; "
+            f"{'ideal' if args.ideal else 'realistic'} check; priors {', '.join(args.priors)}",
+            file=sys.stderr,
+            flush=True,
+        )
         results = {}
         for name in args.sites:
             results[name] = run_site(name, args, tmp)
             if args.out is not None:  # a long run keeps what it has measured so far
-                args.out.write_text(json.dumps({"meta": meta, "sites": results}, indent=1) + "\n", encoding="utf-8")
+                args.out.write_text(
+                    json.dumps({"meta": meta, "sites": results}, indent=1) + "\n", encoding="utf-8"
+                )
         _emit(results, meta, args, tmp)
     return 0
 

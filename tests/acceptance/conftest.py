@@ -15,7 +15,8 @@ def pytest_report_header(config: pytest.Config) -> str | None:
         return None
     import test_random_sites
 
-    return f"unseen seeds: {','.join(map(str, test_random_sites.SEEDS))} (replay: {test_random_sites.SEEDS_ENV}=...)"
+    seeds = ",".join(map(str, test_random_sites.SEEDS))
+    return f"unseen seeds: {seeds} (replay: {test_random_sites.SEEDS_ENV}=...)"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -78,7 +78,9 @@ def _shape(kind: str, rng: np.random.Generator) -> shapely.Polygon:
             [shapely.box(0, 0, w, arm), shapely.box(0, 0, arm, d), shapely.box(w - arm, 0, w, d)]
         )
     if kind == "T":
-        return shapely.union_all([shapely.box(0, d - arm, w, d), shapely.box(w / 2 - arm / 2, 0, w / 2 + arm / 2, d)])
+        return shapely.union_all(
+            [shapely.box(0, d - arm, w, d), shapely.box(w / 2 - arm / 2, 0, w / 2 + arm / 2, d)]
+        )
     court_w, court_d = u(8, 18), u(8, 16)  # courtyard
     outer = shapely.box(0, 0, court_w + 2 * arm, court_d + 2 * arm)
     return outer.difference(shapely.box(arm, arm, arm + court_w, arm + court_d))
@@ -116,7 +118,11 @@ def _neighbours(
         nb = shapely.box(c[0] - w / 2, c[1] - d / 2, c[0] + w / 2, c[1] + d / 2)
         gap = float(rng.uniform(*NEIGHBOUR_GAP_M))
         nb = shapely.affinity.translate(nb, *(-(footprint.distance(nb) - gap) * direction))
-        if nb.distance(footprint) >= 2.5 and not nb.intersects(crowns) and not any(nb.intersects(o) for o, _ in out):
+        if (
+            nb.distance(footprint) >= 2.5
+            and not nb.intersects(crowns)
+            and not any(nb.intersects(o) for o, _ in out)
+        ):
             out.append((nb, float(rng.uniform(6.0, 22.0))))
     return tuple(out)
 
@@ -132,7 +138,11 @@ def draw(seed: int) -> Drawn:
     trees = _trees(footprint, rng)
     neighbours = _neighbours(footprint, trees, rng)
     dsm = bool(rng.random() < 0.5)
-    grade = (float(rng.uniform(-MAX_GRADE, MAX_GRADE)), float(rng.uniform(-MAX_GRADE, MAX_GRADE))) if dsm else (0.0, 0.0)
+    grade = (
+        (float(rng.uniform(-MAX_GRADE, MAX_GRADE)), float(rng.uniform(-MAX_GRADE, MAX_GRADE)))
+        if dsm
+        else (0.0, 0.0)
+    )
     camera = "dji-mavic-3" if rng.random() < 0.5 else "dji-phantom-4-pro"
     distance = float(rng.choice([7.0, 8.0, 10.0]))
     return Drawn(seed, kind, footprint, height, trees, neighbours, dsm, grade, camera, distance)
@@ -142,9 +152,14 @@ def describe(seed: int) -> str:
     """One line naming what ``seed`` draws (printed beside a failure)."""
     d = draw(seed)
     x0, y0, x1, y1 = d.footprint.bounds
-    ground = f"DSM, grade {100 * d.grade[0]:+.0f} / {100 * d.grade[1]:+.0f} %" if d.dsm else "declared obstacles, flat"
+    ground = (
+        f"DSM, grade {100 * d.grade[0]:+.0f} / {100 * d.grade[1]:+.0f} %"
+        if d.dsm
+        else "declared obstacles, flat"
+    )
     return (
-        f"seed {seed}: {d.shape} {x1 - x0:.0f} x {y1 - y0:.0f} m, {d.height_m:.1f} m tall; {len(d.trees)} trees, "
+        f"seed {seed}: {d.shape} {x1 - x0:.0f} x {y1 - y0:.0f} m, {d.height_m:.1f} m tall; "
+        f"{len(d.trees)} trees, "
         f"{len(d.neighbours)} neighbours; {ground}; {d.camera}, distance {d.distance_m:g} m"
     )
 
@@ -220,8 +235,13 @@ def write_site(seed: int, folder: Path) -> Path:
         lines += [f"origin: {{lat: {LAT0}, lon: {LON0}, alt: 20.0}}", "mesh: dsm.obj"]
     else:
         obstacles = [
-            _feature({"type": "Point", "coordinates": list(to_ll.transform(t.x, t.y))},
-                     natural="tree", name=f"tree {i}", radius=round(t.radius_m, 2), height=round(t.height_m, 2))
+            _feature(
+                {"type": "Point", "coordinates": list(to_ll.transform(t.x, t.y))},
+                natural="tree",
+                name=f"tree {i}",
+                radius=round(t.radius_m, 2),
+                height=round(t.height_m, 2),
+            )
             for i, t in enumerate(d.trees)
         ] + [
             _feature(polygon(nb), building="yes", name=f"neighbour {i}", height=round(h, 2))

@@ -62,7 +62,10 @@ def test_unseen_site_is_flyable_and_covered(seed: int, tmp_path: Path) -> None:
     t0 = time.perf_counter()
     run = subprocess.run(
         [*_cli(), "plan", str(site), "-o", str(out), "--no-progress"],
-        cwd=REPO, capture_output=True, text=True, timeout=600,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     seconds = time.perf_counter() - t0
     assert run.returncode == 0, (

@@ -50,7 +50,11 @@ def test_written_site_is_valid_and_keeps_its_gaps(seed: int, tmp_path: Path) -> 
         gap = hull.distance(shapely.Point(tree.x, tree.y)) - tree.radius_m
         assert random_sites.TREE_GAP_M[0] - 0.05 <= gap <= random_sites.TREE_GAP_M[1] + 0.05
     for nb, _ in drawn.neighbours:
-        assert random_sites.NEIGHBOUR_GAP_M[0] - 0.05 <= nb.distance(drawn.footprint) <= random_sites.NEIGHBOUR_GAP_M[1] + 0.05
+        assert (
+            random_sites.NEIGHBOUR_GAP_M[0] - 0.05
+            <= nb.distance(drawn.footprint)
+            <= random_sites.NEIGHBOUR_GAP_M[1] + 0.05
+        )
     if drawn.dsm:
         assert site.mesh is not None and geo.site_mesh is not None and not site.obstacles
         # the DSM holds the target's roof at its declared height over the footprint's centre area
