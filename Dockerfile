@@ -1,22 +1,21 @@
-# syntax=docker/dockerfile:1
 # The archcapture image: the package installed from this repository, run as an unprivileged user.
 # docker-compose.yml runs it as the ground-station daemon ("archcapture serve") and, in the "sim"
 # profile, as the built-in vehicle simulator ("archcapture sim"). Any sub-command works:
 #   docker build -t archcapture . && docker run --rm archcapture plan --help
-FROM python:3.11-slim-bookworm
+# BASE_IMAGE is any Debian bookworm image: the public debian:bookworm-slim by default, or the one
+# deploy/images/debian-base.sh builds from Debian packages where no registry is reachable
+# ("make images" passes it). Debian's python3 (3.11 in bookworm) runs the package from a venv.
+# Two stages keep the compiler and pip's build files out of the final image: only the venv moves.
+ARG BASE_IMAGE=debian:bookworm-slim
 
-ENV PYTHONDONTWRITEBYTECODE=1 \
-    PYTHONUNBUFFERED=1 \
-    PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1 \
-    MPLBACKEND=Agg \
-    ARCHCAPTURE_SITES=/opt/archcapture/examples/sites
-
-# One unprivileged account owns the data folders (missions in, run directories out).
-RUN useradd --create-home --uid 1000 --user-group archcapture \
-    && mkdir -p /data/missions /data/runs \
-    && chown -R archcapture:archcapture /data
-
+FROM ${BASE_IMAGE} AS build
+ENV DEBIAN_FRONTEND=noninteractive PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PATH=/opt/venv/bin:$PATH
+# A compiler is there only for dependencies without a wheel for this platform.
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends ca-certificates python3 python3-venv python3-dev build-essential \
+    && update-ca-certificates \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /opt/archcapture
 COPY pyproject.toml README.md ./
 COPY archcapture/ archcapture/
@@ -29,19 +28,39 @@ COPY dataset/ dataset/
 COPY reconstruction/ reconstruction/
 COPY district/ district/
 COPY examples/ examples/
-# A plain (not editable) install; the example sites stay in /opt/archcapture/examples for "demo".
-# A compiler is there only for dependencies without a wheel for this platform (scikit-fmm builds
-# from source on some), and is removed again in the same layer.
-RUN apt-get update \
-    && apt-get install -y --no-install-recommends build-essential \
+# A plain (not editable) install into /opt/venv; the dependencies' own test suites and byte code
+# are dropped (nothing imports them). pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is too old
+# for offscreen rendering: as the Makefile, install 3.1.10 over it while pyrender is a dependency.
+RUN python3 -m venv /opt/venv \
     && python -m pip install . \
-    && apt-get purge -y --auto-remove build-essential \
-    && rm -rf /var/lib/apt/lists/* \
+    && (! python -m pip show --quiet pyrender 2>/dev/null || python -m pip install "PyOpenGL==3.1.10") \
+    && find /opt/venv -depth -type d \( -name tests -o -name __pycache__ \) -path '*/site-packages/*' -exec rm -rf {} + \
     && archcapture --version
+
+FROM ${BASE_IMAGE}
+ENV DEBIAN_FRONTEND=noninteractive \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PATH=/opt/venv/bin:$PATH \
+    MPLBACKEND=Agg \
+    ARCHCAPTURE_SITES=/opt/archcapture/examples/sites
+# What the package calls outside Python: exiftool (dataset geotags) and Mesa's offscreen
+# renderers (OSMesa, EGL and the software DRI drivers) for "archcapture reconstruct".
+# One unprivileged account owns the data folders (surveys in, run directories out).
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends ca-certificates python3 libimage-exiftool-perl \
+       libosmesa6 libegl1 libgl1-mesa-dri libgomp1 \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --create-home --uid 1000 --user-group archcapture \
+    && mkdir -p /data/surveys /data/runs \
+    && chown -R archcapture:archcapture /data
+COPY --from=build /opt/venv /opt/venv
+COPY --from=build /opt/archcapture/examples /opt/archcapture/examples
+RUN archcapture --version && exiftool -ver
 
 USER archcapture
 WORKDIR /data
-VOLUME ["/data/missions", "/data/runs"]
+VOLUME ["/data/surveys", "/data/runs"]
 # The executor listens for the vehicle's MAVLink API link here (PX4 SITL sends to port 14540).
 EXPOSE 14540/udp
 ENTRYPOINT ["archcapture"]

@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: demo test install mosquitto chromium exiftool osmesa bench clean
+.PHONY: demo test install mosquitto chromium exiftool osmesa bench clean docker-engine base-image images
 
 $(STAMP): pyproject.toml
 	@# a fresh Debian has python3 without venv/ensurepip (package python3-venv)
@@ -57,6 +57,28 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_planning.py
 	$(BIN)/python benchmarks/bench_executor.py
 	$(BIN)/python benchmarks/bench_reconstruction.py
+
+# Containers without an image registry (docs/deployment.md). docker-engine: Debian's docker.io, a
+# Compose v2 plugin and a running dockerd; base-image: local/debian:bookworm from Debian packages;
+# images: every image docker-compose.yml uses, FROM that base. PX4_SITL_BUILD (a PX4 build folder,
+# build/px4_sitl_default; docs/px4.md) adds the px4 image, which packages that build as it is.
+BASE_IMAGE ?= local/debian:bookworm
+PX4_SITL_BUILD ?=
+PX4_IMAGE := archcapture/px4-sitl-sih:1.17.0-alpha1-02e73e3b6f
+
+docker-engine:
+	sh deploy/images/docker-engine.sh
+
+base-image: docker-engine
+	sh deploy/images/debian-base.sh $(BASE_IMAGE)
+
+images: base-image
+	DOCKER_BUILDKIT=0 ARCHCAPTURE_BASE_IMAGE=$(BASE_IMAGE) docker compose --profile sim build
+	@if [ -n "$(PX4_SITL_BUILD)" ]; then \
+	  test -x "$(PX4_SITL_BUILD)/bin/px4" || { echo "PX4_SITL_BUILD=$(PX4_SITL_BUILD): no bin/px4 there" >&2; exit 2; }; \
+	  DOCKER_BUILDKIT=0 docker build --network host --build-arg BASE_IMAGE=$(BASE_IMAGE) \
+	    -f deploy/px4/Dockerfile -t $(PX4_IMAGE) "$(PX4_SITL_BUILD)"; \
+	else echo "images: no PX4_SITL_BUILD given, the px4 profile's image is not built (docs/px4.md)"; fi
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -1,20 +1,25 @@
 # archcapture ground station in containers: an MQTT broker that requires a password, the executor
-# daemon ("archcapture serve") flying the surveys dropped into ./missions, and a vehicle.
+# daemon ("archcapture serve") flying the surveys dropped into ./surveys, and a vehicle.
 #
-#   mkdir -p missions runs
-#   docker compose up                   # vehicle = PX4 SITL 1.17.0-alpha1 (02e73e3b6f), SIH quadrotor (deploy/px4)
-#   COMPOSE_PROFILES=sim docker compose up   # vehicle = archcapture's built-in simulator (no SITL image)
+#   make images                         # every image below, from Debian packages (no registry needed)
+#   docker compose up                   # vehicle = archcapture's built-in simulator (profile "sim", .env)
+#   COMPOSE_PROFILES=px4 docker compose up   # vehicle = PX4 SITL, SIH quadrotor (image from a PX4 build)
 #
-# ".env" sets COMPOSE_PROFILES=px4 by default; a COMPOSE_PROFILES in the shell wins over it.
-# Copy a planned survey folder (the output of "archcapture plan SITE -o OUT") into ./missions and
-# send "start" on archcapture/v1/<vehicle-id>/cmd (docs/deployment.md). Run directories (journal,
-# geo.txt, geotag CSV) appear in ./runs.
+# ".env" sets COMPOSE_PROFILES=sim: a plain "docker compose up" needs only images this repository
+# builds; the px4 image packages a PX4 SITL build folder that "make images PX4_SITL_BUILD=..." is
+# given (docs/px4.md: this repository ships no PX4 and no recipe that builds it).
+# Copy a planned survey folder's survey.json (the output of "archcapture plan SITE -o OUT") into
+# ./surveys and send "start" on archcapture/v1/<vehicle-id>/cmd (docs/deployment.md). Run
+# directories (journal, geo.txt, geotag CSV) appear in ./runs, which uid 1000 must be able to write.
 #
-# PX4 SITL sends its MAVLink API link (UDP 14540) to the host given as its argument: here the
-# executor's fixed address on the "archcapture" network, where "serve" listens with
-# udpin://0.0.0.0:14540. The built-in simulator does the same with --host/--api-port.
+# PX4 SITL sends its MAVLink API link (UDP 14540) to PX4_MAVLINK_PARTNER: here the executor's fixed
+# address on the "archcapture" network, where "serve" listens with udpin://0.0.0.0:14540. The
+# built-in simulator does the same with --host/--api-port. deploy/compose.loopback.yml puts every
+# service on the host's network with 127.0.0.1 addresses instead (one ground-station laptop, tests).
 # Both vehicles start at ARCHCAPTURE_HOME_LAT/LON/ALT: set them to the survey's take-off point
 # (docs/deployment.md prints it from survey.json); the default is the demo site's take-off.
+# Images build with the host's network (no default bridge is needed) FROM ARCHCAPTURE_BASE_IMAGE,
+# any Debian bookworm image: debian:bookworm-slim by default, local/debian:bookworm from "make images".
 
 name: archcapture
 
@@ -22,7 +27,13 @@ x-mqtt-url: &mqtt_url "mqtt://archcapture:${ARCHCAPTURE_MQTT_PASSWORD:-archcaptu
 
 services:
   mosquitto:
-    image: eclipse-mosquitto:2
+    build:
+      context: ./deploy/mosquitto
+      dockerfile: Dockerfile
+      network: host
+      args:
+        BASE_IMAGE: "${ARCHCAPTURE_BASE_IMAGE:-debian:bookworm-slim}"
+    image: archcapture/mosquitto:2
     restart: unless-stopped
     ports:
       - "1883:1883"
@@ -73,13 +84,16 @@ services:
     build:
       context: .
       dockerfile: Dockerfile
+      network: host
+      args:
+        BASE_IMAGE: "${ARCHCAPTURE_BASE_IMAGE:-debian:bookworm-slim}"
     image: archcapture:latest
     restart: unless-stopped
     user: "${ARCHCAPTURE_UID:-1000}:${ARCHCAPTURE_GID:-1000}"
     command:
       - "serve"
       - "--missions"
-      - "/data/missions"
+      - "/data/surveys"
       - "--runs"
       - "/data/runs"
       - "--connect"
@@ -94,8 +108,8 @@ services:
       ARCHCAPTURE_CONNECT_TIMEOUT_S: "300"
     volumes:
       - type: bind
-        source: ./missions
-        target: /data/missions
+        source: ./surveys
+        target: /data/surveys
         bind:
           create_host_path: true
       - type: bind
@@ -120,17 +134,15 @@ services:
   px4:
     profiles: ["px4"]
     # PX4 main at the commit the survey was flown on (v1.17.0-alpha1-755-g02e73e3b6f), SIH quadrotor,
-    # airframe 10040, lockstep, real time: built from source by deploy/px4/Dockerfile.
-    build:
-      context: ./deploy/px4
-      dockerfile: Dockerfile
-      args:
-        PX4_REF: "02e73e3b6f"
+    # airframe 10040, lockstep, real time. The image PACKAGES an existing PX4 SITL build folder
+    # (deploy/px4/Dockerfile, no compile, no network): "make images PX4_SITL_BUILD=<PX4>/build/px4_sitl_default"
+    # builds it; compose never builds or pulls it ("pull_policy: never").
     image: archcapture/px4-sitl-sih:1.17.0-alpha1-02e73e3b6f
+    pull_policy: never
     restart: unless-stopped
-    # Arguments of the image's entrypoint: the host that receives the MAVLink API link on UDP 14540.
-    command: ["172.30.40.10"]
     environment:
+      # The host that receives PX4's MAVLink API link on UDP 14540: the executor.
+      PX4_MAVLINK_PARTNER: "172.30.40.10"
       # Start where the survey starts: the executor refuses a take-off point far from the vehicle.
       PX4_HOME_LAT: "${ARCHCAPTURE_HOME_LAT:-60.169312}"
       PX4_HOME_LON: "${ARCHCAPTURE_HOME_LON:-24.935638}"

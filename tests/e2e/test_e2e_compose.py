@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import asyncio
 import ipaddress
+import json
 import re
+import shlex
 import socket
 import subprocess
 import sys
@@ -19,7 +21,8 @@ from urllib.parse import urlsplit
 
 import aiomqtt
 import pytest
-from e2e_helpers import REPO, Broker, dotenv, free_port
+import yaml
+from e2e_helpers import MOSQUITTO, REPO, Broker, dotenv, free_port, interpolate, stop, wait_port
 
 from archcapture.cli import build_parser
 
@@ -43,29 +46,90 @@ def test_services_and_profiles(compose: dict[str, Any]) -> None:
     assert "profiles" not in _service(compose, "executor")
     assert _service(compose, "px4")["profiles"] == ["px4"]
     assert _service(compose, "sim")["profiles"] == ["sim"]
-    # Plain "docker compose up" is the PX4 stack: .env selects the px4 profile by default.
-    assert dotenv().get("COMPOSE_PROFILES") == "px4"
+    # A plain "docker compose up" must work with only the images this repository builds: .env
+    # selects the simulator; the px4 image needs a PX4 build the repository does not ship.
+    assert dotenv().get("COMPOSE_PROFILES") == "sim"
 
 
-def test_images(compose: dict[str, Any]) -> None:
-    assert _service(compose, "mosquitto")["image"] == "eclipse-mosquitto:2"
-    px4 = _service(compose, "px4")
-    name, _, tag = px4["image"].partition(":")
-    assert name == "archcapture/px4-sitl-sih"
-    # The PX4 the survey was flown on (shared/px4-sitl-capture): main at 02e73e3b6f, 1.17.0-alpha1,
-    # not the 1.14 Gazebo image (PX4_PARAM_* came to PX4 main after 1.14 branched).
-    ref = px4["build"]["args"]["PX4_REF"]
-    assert re.fullmatch(r"[0-9a-f]{10,40}", ref) and ref in tag and tag.startswith("1.17")
-    dockerfile = (REPO / px4["build"]["context"] / px4["build"]["dockerfile"]).read_text()
-    assert f"ARG PX4_REF={ref}" in dockerfile
-    assert "PX4_SYS_AUTOSTART=10040" in dockerfile and "PX4_SIMULATOR=sihsim" in dockerfile
-    entrypoint = REPO / px4["build"]["context"] / "px4-sitl-entrypoint.sh"
-    assert "COPY px4-sitl-entrypoint.sh" in dockerfile and entrypoint.is_file()
-    assert subprocess.run(["sh", "-n", str(entrypoint)], check=False).returncode == 0
-    build = _service(compose, "executor")["build"]
-    assert (REPO / build["context"] / build["dockerfile"]).is_file()
-    # The simulator profile runs the same image the executor service builds.
+def _dockerfile(path: Path) -> list[tuple[str, str]]:
+    """(KEYWORD, arguments) of a Dockerfile's instructions, continuation lines joined."""
+    text = path.read_text(encoding="utf-8")
+    assert "# syntax=" not in text, f"{path}: a syntax line makes BuildKit fetch a front-end from a registry"
+    joined = re.sub(r"\\\n\s*", " ", "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("#")))
+    result = []
+    for line in joined.splitlines():
+        if line.strip():
+            keyword, _, args = line.strip().partition(" ")
+            result.append((keyword.upper(), args.strip()))
+    return result
+
+
+def _built_from_base_arg(path: Path) -> None:
+    """Every stage starts FROM the BASE_IMAGE build argument, whose default is a public Debian bookworm."""
+    steps = _dockerfile(path)
+    assert steps[0][0] == "ARG" and steps[0][1].startswith("BASE_IMAGE=debian:bookworm"), steps[0]
+    froms = [args.split()[0] for keyword, args in steps if keyword == "FROM"]
+    assert froms and all(f == "${BASE_IMAGE}" for f in froms), froms
+
+
+def test_images_build_from_a_base_image_argument_with_the_host_network(compose: dict[str, Any]) -> None:
+    """No registry: every image compose builds takes its base as an argument and builds with the
+    host's network (there may be no default bridge); the px4 image is never pulled or built by compose."""
+    for name in ("mosquitto", "executor"):
+        build = _service(compose, name)["build"]
+        assert build["network"] == "host", name
+        assert build["args"]["BASE_IMAGE"] == "debian:bookworm-slim", name  # the default users have
+        _built_from_base_arg(REPO / build["context"] / build["dockerfile"])
+    assert _service(compose, "mosquitto")["image"] == "archcapture/mosquitto:2"
     assert _service(compose, "sim")["image"] == _service(compose, "executor")["image"]
+    px4 = _service(compose, "px4")
+    assert "build" not in px4 and px4["pull_policy"] == "never"
+    name, _, tag = px4["image"].partition(":")
+    # The PX4 the survey was flown on (shared/px4-sitl-capture): main at 02e73e3b6f, 1.17.0-alpha1.
+    assert name == "archcapture/px4-sitl-sih" and tag.startswith("1.17") and "02e73e3b6f" in tag
+    makefile = (REPO / "Makefile").read_text(encoding="utf-8")
+    assert f"PX4_IMAGE := {px4['image']}" in makefile
+
+
+def test_px4_image_packages_a_build_and_compiles_nothing() -> None:
+    """deploy/px4/Dockerfile copies an existing build folder (its context): no clone, no compile."""
+    path = REPO / "deploy/px4/Dockerfile"
+    _built_from_base_arg(path)
+    steps = _dockerfile(path)
+    runs = " ".join(args for keyword, args in steps if keyword == "RUN")
+    for word in ("git ", "make ", "cmake", "ninja", "curl", "wget", "pip "):
+        assert word not in runs, f"deploy/px4/Dockerfile runs {word.strip()}"
+    copies = [args.split() for keyword, args in steps if keyword == "COPY"]
+    assert [c[0] for c in copies] == ["bin/", "etc/"]
+    env = " ".join(args for keyword, args in steps if keyword == "ENV")
+    for setting in ("PX4_SYS_AUTOSTART=10040", "PX4_SIMULATOR=sihsim", "PX4_SIM_MODEL=sihsim_quadx"):
+        assert setting in env
+    entry = json.loads(next(args for keyword, args in steps if keyword == "ENTRYPOINT"))
+    assert entry[0] == "/px4/build/px4_sitl_default/bin/px4" and "-d" in entry
+
+
+def test_px4_api_link_goes_to_the_partner_variable(tmp_path: Path) -> None:
+    """The Dockerfile's edit of PX4's px4-rc.mavlink, run on the API-link line of PX4's ROMFS: PX4's
+    start-up shell then sends the link to $PX4_MAVLINK_PARTNER (localhost when unset)."""
+    steps = _dockerfile(REPO / "deploy/px4/Dockerfile")
+    edit = next(args for keyword, args in steps if keyword == "RUN" and "px4-rc.mavlink" in args)
+    sed = next(part.strip() for part in edit.split("&&") if part.strip().startswith("sed -i"))
+    rc = tmp_path / "px4-rc.mavlink"
+    # The line as PX4-Autopilot 02e73e3b6f ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink has it.
+    api = "mavlink start -x -u $udp_offboard_port_local -r 4000000 -f -m onboard -o $udp_offboard_port_remote"
+    camera = "mavlink start -x -u $udp_onboard_payload_port_local -r 4000 -f -m onboard -o $udp_onboard_payload_port_remote"
+    rc.write_text(f"{api}\n{camera}\n", encoding="utf-8")
+    subprocess.run(["sh", "-c", sed.replace('"$rc"', shlex.quote(str(rc)))], check=True, timeout=10)
+    edited = rc.read_text(encoding="utf-8").splitlines()
+    assert edited[1] == camera, "only the API link changes"
+    for partner, expected in (("172.30.40.10", "172.30.40.10"), ("", "127.0.0.1")):
+        shown = subprocess.run(
+            ["sh", "-c", f"mavlink() {{ echo \"$@\"; }}; udp_offboard_port_local=14580; "
+             f"udp_offboard_port_remote=14540; {edited[0]}"],
+            env={"PATH": "/usr/bin:/bin", **({"PX4_MAVLINK_PARTNER": partner} if partner else {})},
+            capture_output=True, text=True, check=True, timeout=10,
+        ).stdout.split()  # fmt: skip
+        assert shown[shown.index("-o") + 1] == "14540" and shown[shown.index("-t") + 1] == expected
 
 
 def test_every_mounted_file_exists(compose: dict[str, Any]) -> None:
@@ -155,8 +219,8 @@ def test_vehicles_send_to_the_executor(compose: dict[str, Any]) -> None:
     assert all(a in subnet for a in addresses.values())
     assert len(set(addresses.values())) == len(addresses)
     executor_ip = str(addresses["executor"])
-    # deploy/px4's entrypoint: one argument = the host receiving the API link on UDP 14540.
-    assert _service(compose, "px4")["command"] == [executor_ip]
+    # deploy/px4/Dockerfile sends PX4's API link (UDP 14540) to PX4_MAVLINK_PARTNER.
+    assert _service(compose, "px4")["environment"]["PX4_MAVLINK_PARTNER"] == executor_ip
     sim = _service(compose, "sim")["command"]
     assert sim[0] == "sim"
     assert _option(sim, "--host") == executor_ip
@@ -356,6 +420,7 @@ SERVICE_NETWORK_KEYS = {
     "priority",
 }
 BUILD_KEYS = {"context", "dockerfile", "args", "target", "labels", "cache_from", "network", "pull", "tags"}
+PULL_POLICIES = {"always", "never", "missing", "build", "if_not_present"}
 RESTART = {"no", "always", "on-failure", "unless-stopped"}
 
 
@@ -366,6 +431,7 @@ def test_every_key_is_a_compose_spec_key(compose_raw: dict[str, Any]) -> None:
         assert set(service["healthcheck"]) <= HEALTHCHECK_KEYS, name
         assert service["restart"] in RESTART, name
         assert set(service.get("build", {})) <= BUILD_KEYS, name
+        assert service.get("pull_policy", "missing") in PULL_POLICIES, name
         for volume in service.get("volumes", []):
             assert set(volume) <= VOLUME_KEYS, f"{name}: {volume}"
             assert set(volume.get("bind", {})) <= BIND_KEYS, f"{name}: {volume}"
@@ -384,3 +450,79 @@ def test_px4_gets_the_camera_and_gimbal_parameters_the_survey_needs(compose: dic
     env = _service(compose, "px4")["environment"]
     wanted = {"TRIG_MODE": "4", "TRIG_INTERFACE": "3", "MNT_MODE_IN": "4", "MNT_MODE_OUT": "0"}
     assert {name: env.get(f"PX4_PARAM_{name}") for name in wanted} == wanted
+
+
+class _OverrideLoader(yaml.SafeLoader):
+    """YAML loader that keeps compose's ``!reset`` tag (an override's way to drop a value)."""
+
+
+def _reset(loader: yaml.SafeLoader, node: yaml.Node) -> tuple[str, Any]:
+    value = loader.construct_sequence(node) if isinstance(node, yaml.SequenceNode) else loader.construct_mapping(node)  # type: ignore[arg-type]
+    return ("!reset", value)
+
+
+_OverrideLoader.add_constructor("!reset", _reset)
+
+
+def _loopback() -> dict[str, Any]:
+    text = (REPO / "deploy/compose.loopback.yml").read_text(encoding="utf-8")
+    loaded: dict[str, Any] = interpolate(yaml.load(text, Loader=_OverrideLoader), {})  # noqa: S506
+    return loaded
+
+
+def test_loopback_override_puts_every_service_on_the_host_loopback(compose: dict[str, Any]) -> None:
+    """deploy/compose.loopback.yml: host networking for every service, every address 127.0.0.1."""
+    override = _loopback()["services"]
+    assert set(override) == set(compose["services"])
+    for name, service in override.items():
+        assert service["network_mode"] == "host", name
+        assert service["networks"][0] == "!reset", f"{name}: the compose network must be dropped"
+    assert override["mosquitto"]["ports"][0] == "!reset"
+    executor = override["executor"]["command"]
+    assert build_parser().parse_args(executor).command == "serve"
+    assert urlsplit(_option(executor, "--connect")).hostname == "127.0.0.1"
+    assert urlsplit(_option(executor, "--mqtt")).hostname == "127.0.0.1"
+    sim = override["sim"]["command"]
+    assert _option(sim, "--host") == "127.0.0.1"
+    assert _option(sim, "--api-port") == str(urlsplit(_option(executor, "--connect")).port)
+    assert override["px4"]["environment"]["PX4_MAVLINK_PARTNER"] == "127.0.0.1"
+    # Apart from the listener's address, the loopback broker is the stack's broker.
+    conf = (REPO / "deploy/mosquitto/mosquitto.conf").read_text(encoding="utf-8")
+    loop = (REPO / "deploy/mosquitto/mosquitto.loopback.conf").read_text(encoding="utf-8")
+    settings = [line for line in conf.splitlines() if line and not line.startswith("#")]
+    loop_settings = [line for line in loop.splitlines() if line and not line.startswith("#")]
+    assert [s if s != "listener 1883" else "listener 1883 127.0.0.1" for s in settings] == loop_settings
+
+
+def test_loopback_broker_listens_on_127_0_0_1_only_and_requires_the_password(tmp_path: Path) -> None:
+    """The override's broker entrypoint (its sed, then mosquitto) run for real with a moved port."""
+    if not MOSQUITTO.exists():
+        pytest.skip("mosquitto is not installed (make test installs it)")
+    entry = _loopback()["services"]["mosquitto"]["entrypoint"]
+    assert entry[:2] == ["/bin/sh", "-c"]
+    script = entry[2].replace("/mosquitto/config/", f"{REPO}/deploy/mosquitto/").replace(
+        "/tmp/mosquitto.conf", str(tmp_path / "m.conf")
+    )
+    sed = script.split("&&")[0]
+    port = free_port()
+    subprocess.run(["sh", "-c", sed], env={"PATH": "/usr/bin:/bin", "ARCHCAPTURE_MQTT_PORT": str(port)},
+                   check=True, timeout=10)  # fmt: skip
+    conf = (tmp_path / "m.conf").read_text(encoding="utf-8")
+    assert f"listener {port} 127.0.0.1" in conf.splitlines()
+    conf = conf.replace("/mosquitto/config/", f"{REPO}/deploy/mosquitto/").replace("/mosquitto/data/", f"{tmp_path}/")
+    conf = conf.replace("log_dest stdout", f"log_dest file {tmp_path}/mosquitto.log")
+    (tmp_path / "m.conf").write_text(conf, encoding="utf-8")
+    process = subprocess.Popen([str(MOSQUITTO), "-c", str(tmp_path / "m.conf")])
+    try:
+        wait_port(port, process)
+        asyncio.run(_connect(port, "archcapture", dotenv()["ARCHCAPTURE_MQTT_PASSWORD"]))
+        with pytest.raises(aiomqtt.MqttError):
+            asyncio.run(_connect(port, None, None))
+        # Not reachable on another address of this machine: the listener is bound to loopback.
+        others = {a[4][0] for a in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET)} - {"127.0.0.1"}
+        for address in others:
+            with socket.socket() as probe:
+                probe.settimeout(1)
+                assert probe.connect_ex((address, port)) != 0, f"broker reachable on {address}"
+    finally:
+        stop(process)

@@ -67,13 +67,24 @@ def ignored(relative: str, patterns: list[str]) -> bool:
 
 
 def copies() -> list[tuple[list[str], str]]:
-    """(sources, destination) of every COPY."""
+    """(sources, destination) of every COPY from the build context (not those between stages)."""
     result = []
     for keyword, args in instructions():
         if keyword == "COPY":
             words = shlex.split(args)
-            assert not any(w.startswith("--from") for w in words)
-            result.append((words[:-1], words[-1]))
+            if not any(w.startswith("--from") for w in words):
+                result.append((words[:-1], words[-1]))
+    return result
+
+
+def stages() -> list[list[Instruction]]:
+    """The instructions of each stage (a FROM starts one; ARGs before the first FROM are left out)."""
+    result: list[list[Instruction]] = []
+    for keyword, args in instructions():
+        if keyword == "FROM":
+            result.append([])
+        if result:
+            result[-1].append((keyword, args))
     return result
 
 
@@ -81,11 +92,29 @@ def workdirs() -> list[str]:
     return [args for keyword, args in instructions() if keyword == "WORKDIR"]
 
 
-def test_base_image_matches_the_supported_python() -> None:
+def test_base_image_is_a_debian_bookworm_given_as_an_argument() -> None:
+    """Debian bookworm's python3 is 3.11, the supported Python; no registry image is required."""
     pyproject = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
     assert pyproject["project"]["requires-python"] == ">=3.11"
-    base = next(args for keyword, args in instructions() if keyword == "FROM")
-    assert base.startswith("python:3.11"), base
+    keyword, args = instructions()[0]
+    assert (keyword, args) == ("ARG", "BASE_IMAGE=debian:bookworm-slim")
+    assert [s[0][1].split()[0] for s in stages()] == ["${BASE_IMAGE}", "${BASE_IMAGE}"]
+    assert "# syntax=" not in (REPO / "Dockerfile").read_text(encoding="utf-8")
+
+
+def test_final_stage_has_what_the_package_calls_and_no_compiler() -> None:
+    """exiftool (dataset tags) and Mesa's offscreen GL (reconstruct) in the image; the compiler and
+    pip's build files stay in the build stage, only the venv and the example sites come over."""
+    build, final = stages()
+    installed = " ".join(args for keyword, args in final if keyword == "RUN")
+    for package in ("python3", "libimage-exiftool-perl", "libosmesa6", "libegl1", "libgl1-mesa-dri"):
+        assert f" {package} " in f" {installed} ", package
+    assert "build-essential" not in installed and "pip install" not in installed
+    assert "build-essential" in " ".join(args for keyword, args in build if keyword == "RUN")
+    moved = [shlex.split(args) for keyword, args in final if keyword == "COPY"]
+    assert moved and all(words[0] == "--from=build" for words in moved)
+    assert {words[1] for words in moved} == {"/opt/venv", "/opt/archcapture/examples"}
+    assert any("exiftool -ver" in args for keyword, args in final if keyword == "RUN")
 
 
 def test_copied_files_exist_and_are_not_ignored() -> None:

@@ -1,0 +1,56 @@
+"""Fixtures of the ``px4`` tests: the PX4 build (or a skip saying why not), a planned box survey."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from px4_sitl import API_PORT, find_build, port_in_use
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="session")
+def px4_build() -> Path:
+    build, reason = find_build()
+    if build is None:
+        pytest.skip(reason)
+    if port_in_use(API_PORT):
+        pytest.skip(f"UDP 127.0.0.1:{API_PORT} (PX4 instance 1's API link) is held by another process")
+    return build
+
+
+@dataclass
+class PlannedSurvey:
+    """``archcapture plan`` output: the survey.json, its parsed content, planned photos by id."""
+
+    path: Path
+    data: dict[str, Any]
+    photos: dict[str, dict[str, Any]]
+
+    @property
+    def home(self) -> tuple[float, float, float]:
+        t = self.data["takeoff"]
+        return (t["latitude_deg"], t["longitude_deg"], t["altitude_amsl_m"])
+
+
+@pytest.fixture(scope="session")
+def box_survey(tmp_path_factory: pytest.TempPathFactory) -> PlannedSurvey:
+    """examples/sites/synthetic-box planned by the CLI, as a user does (49 photos, 2 flights)."""
+    out = tmp_path_factory.mktemp("box-plan")
+    site = REPO / "examples" / "sites" / "synthetic-box" / "site.yaml"
+    done = subprocess.run(
+        [sys.executable, "-m", "archcapture", "plan", str(site), "-o", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    data = json.loads((out / "survey.json").read_text(encoding="utf-8"))
+    photos = {
+        item["id"]: item for mission in data["missions"] for item in mission["items"] if item["kind"] == "photo"
+    }
+    return PlannedSurvey(out / "survey.json", data, photos)
