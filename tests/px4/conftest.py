@@ -5,14 +5,11 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pytest
+from px4_runs import REPO, PlannedSurvey
 from px4_sitl import API_PORT, find_build, port_in_use
-
-REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="session")
@@ -23,20 +20,6 @@ def px4_build() -> Path:
     if port_in_use(API_PORT):
         pytest.skip(f"UDP 127.0.0.1:{API_PORT} (PX4 instance 1's API link) is held by another process")
     return build
-
-
-@dataclass
-class PlannedSurvey:
-    """``archcapture plan`` output: the survey.json, its parsed content, planned photos by id."""
-
-    path: Path
-    data: dict[str, Any]
-    photos: dict[str, dict[str, Any]]
-
-    @property
-    def home(self) -> tuple[float, float, float]:
-        t = self.data["takeoff"]
-        return (t["latitude_deg"], t["longitude_deg"], t["altitude_amsl_m"])
 
 
 @pytest.fixture(scope="session")

@@ -15,9 +15,7 @@ the built-in simulator (tests/executor), see docs/px4.md.
 from __future__ import annotations
 
 import asyncio
-import csv
 import json
-import math
 import os
 import re
 import signal
@@ -30,62 +28,17 @@ from typing import Any
 
 import aiomqtt
 import pytest
-from conftest import REPO, PlannedSurvey
+from px4_runs import REPO, PlannedSurvey, judge_run
 from px4_sitl import running_px4, stop_group
 
 pytestmark = pytest.mark.px4
 
-# A photo taken farther than this from its planned pose is not the planned view (the box survey's
-# photos are 2-4 m apart along a wall): an outsider's bound, not the executor's acceptance radius.
-MAX_HORIZONTAL_M = 3.0
-MAX_VERTICAL_M = 2.0
 FLY_TIMEOUT_S = 1500
 MIDFLIGHT_S = 45.0  # after "flight 1 started": the vehicle is in the air, photos taken and to come
 
 
 def fly_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "archcapture", "fly", *args]
-
-
-def geotags(run_dir: Path) -> list[dict[str, str]]:
-    with (run_dir / "geotags.csv").open(newline="", encoding="utf-8") as handle:
-        return list(csv.DictReader(handle))
-
-
-def metres_between(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
-    """Horizontal distance on a sphere of the WGS-84 mean radius (enough over metres)."""
-    r = 6_371_008.8
-    dlat = math.radians(lat2 - lat1)
-    dlon = math.radians(lon2 - lon1) * math.cos(math.radians((lat1 + lat2) / 2))
-    return r * math.hypot(dlat, dlon)
-
-
-def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
-    """Every planned photo once in geotags.csv and geo.txt, each near its pose; returns the figures."""
-    tags = geotags(run_dir)
-    ids = [row["photo_id"] for row in tags]
-    assert sorted(ids) == sorted(survey.photos), "geotags are not the planned photos, each once"
-    lines = (run_dir / "geo.txt").read_text(encoding="utf-8").splitlines()
-    assert lines[0] == "EPSG:4326"
-    assert sorted(line.split()[0] for line in lines[1:]) == sorted(row["file_name"] for row in tags)
-    assert len({row["file_name"] for row in tags}) == len(tags)
-    horizontal, vertical = [], []
-    for row in tags:
-        plan = survey.photos[row["photo_id"]]
-        lat, lon = float(row["latitude_deg"]), float(row["longitude_deg"])
-        horizontal.append(metres_between(lat, lon, plan["latitude_deg"], plan["longitude_deg"]))
-        vertical.append(abs(float(row["relative_altitude_m"]) - plan["relative_altitude_m"]))
-    worst = max(range(len(tags)), key=lambda i: horizontal[i])
-    assert horizontal[worst] < MAX_HORIZONTAL_M, f"{ids[worst]} {horizontal[worst]:.2f} m from its pose"
-    assert max(vertical) < MAX_VERTICAL_M, f"vertical error {max(vertical):.2f} m"
-    horizontal.sort()
-    return {
-        "photos": len(tags),
-        "flights": len({row["flight"] for row in tags}),
-        "horizontal_median_m": horizontal[len(horizontal) // 2],
-        "horizontal_max_m": horizontal[-1],
-        "vertical_max_m": max(vertical),
-    }
 
 
 def report(name: str, figures: dict[str, Any]) -> None:

@@ -1,0 +1,70 @@
+"""What the ``px4`` tests judge a run by: the planned survey and the run directory's own files."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+# A photo taken farther than this from its planned pose is not the planned view (the box survey's
+# photos are 2-4 m apart along a wall): an outsider's bound, not the executor's acceptance radius.
+MAX_HORIZONTAL_M = 3.0
+MAX_VERTICAL_M = 2.0
+
+
+@dataclass
+class PlannedSurvey:
+    """``archcapture plan`` output: the survey.json, its parsed content, planned photos by id."""
+
+    path: Path
+    data: dict[str, Any]
+    photos: dict[str, dict[str, Any]]
+
+    @property
+    def home(self) -> tuple[float, float, float]:
+        t = self.data["takeoff"]
+        return (t["latitude_deg"], t["longitude_deg"], t["altitude_amsl_m"])
+
+
+def geotags(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "geotags.csv").open(newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def metres_between(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """Horizontal distance on a sphere of the WGS-84 mean radius (enough over metres)."""
+    r = 6_371_008.8
+    dlat = math.radians(lat2 - lat1)
+    dlon = math.radians(lon2 - lon1) * math.cos(math.radians((lat1 + lat2) / 2))
+    return r * math.hypot(dlat, dlon)
+
+
+def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
+    """Every planned photo once in geotags.csv and geo.txt, each near its pose; returns the figures."""
+    tags = geotags(run_dir)
+    ids = [row["photo_id"] for row in tags]
+    assert sorted(ids) == sorted(survey.photos), "geotags are not the planned photos, each once"
+    lines = (run_dir / "geo.txt").read_text(encoding="utf-8").splitlines()
+    assert lines[0] == "EPSG:4326"
+    assert sorted(line.split()[0] for line in lines[1:]) == sorted(row["file_name"] for row in tags)
+    assert len({row["file_name"] for row in tags}) == len(tags)
+    horizontal, vertical = [], []
+    for row in tags:
+        plan = survey.photos[row["photo_id"]]
+        lat, lon = float(row["latitude_deg"]), float(row["longitude_deg"])
+        horizontal.append(metres_between(lat, lon, plan["latitude_deg"], plan["longitude_deg"]))
+        vertical.append(abs(float(row["relative_altitude_m"]) - plan["relative_altitude_m"]))
+    worst = max(range(len(tags)), key=lambda i: horizontal[i])
+    assert horizontal[worst] < MAX_HORIZONTAL_M, f"{ids[worst]} {horizontal[worst]:.2f} m from its pose"
+    assert max(vertical) < MAX_VERTICAL_M, f"vertical error {max(vertical):.2f} m"
+    horizontal.sort()
+    return {
+        "photos": len(tags),
+        "flights": len({row["flight"] for row in tags}),
+        "horizontal_median_m": horizontal[len(horizontal) // 2],
+        "horizontal_max_m": horizontal[-1],
+        "vertical_max_m": max(vertical),
+    }
