@@ -526,3 +526,20 @@ def test_loopback_broker_listens_on_127_0_0_1_only_and_requires_the_password(tmp
                 assert probe.connect_ex((address, port)) != 0, f"broker reachable on {address}"
     finally:
         stop(process)
+
+
+def test_make_images_uses_the_shipped_scripts_and_builds_every_compose_image(compose: dict[str, Any]) -> None:
+    """``make images``: the engine script, the Debian base script, then every image compose uses."""
+    for script in ("docker-engine.sh", "debian-base.sh"):
+        path = REPO / "deploy/images" / script
+        assert subprocess.run(["sh", "-n", str(path)], check=False, timeout=10).returncode == 0, script
+    dry = subprocess.run(
+        ["make", "-n", "images", "PX4_SITL_BUILD=/nonexistent/px4_sitl_default"],
+        cwd=REPO, capture_output=True, text=True, check=True, timeout=30,
+    ).stdout  # fmt: skip
+    assert "deploy/images/docker-engine.sh" in dry and "deploy/images/debian-base.sh local/debian:bookworm" in dry
+    assert "DOCKER_BUILDKIT=0 ARCHCAPTURE_BASE_IMAGE=local/debian:bookworm docker compose --profile sim build" in dry
+    assert f"-t {_service(compose, 'px4')['image']}" in dry and "-f deploy/px4/Dockerfile" in dry
+    # Compose builds mosquitto and executor; sim runs the executor's image; px4 comes from the build folder.
+    built = {name for name, s in compose["services"].items() if "build" in s}
+    assert built == {"mosquitto", "executor"}
