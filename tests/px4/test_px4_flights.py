@@ -83,10 +83,10 @@ def test_box_survey_over_every_battery(px4_build: Path, box_survey: PlannedSurve
         )  # fmt: skip
         took = time.monotonic() - started
         assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:], px4.log()[-2000:])
-    assert (run_dir / "COMPLETE").is_file()
+        takeoffs = px4.log().count("Takeoff detected")
     figures = judge_run(run_dir, box_survey)
     assert figures["flights"] >= 2, "the box survey is planned as two flights (two batteries)"
-    assert done.stdout.count("battery_swap") >= 1 or "battery swap" in done.stdout
+    assert takeoffs == figures["flights"], f"PX4 took off {takeoffs} times for {figures['flights']} flights"
     report("survey", {**figures, "wall_s": took})
 
 
@@ -227,5 +227,6 @@ def test_serve_flies_the_survey_started_over_mqtt(px4_build: Path, box_survey: P
     finally:
         stop_group(broker)
     (run_dir,) = [p for p in runs.iterdir() if p.is_dir() and p.name.startswith("box-")]
+    assert (run_dir / "COMPLETE").is_file()  # the daemon marks a run whose every photo is geotagged
     report("serve_mqtt", {**judge_run(run_dir, box_survey), "wall_s": took})
 
