@@ -185,7 +185,10 @@ def _fly(stack: Stack, survey_json: Path, photo_ids: list[str], deadline_s: floa
             mode = subprocess.run(["docker", "inspect", "-f", "{{.HostConfig.NetworkMode}}", cid],
                                   capture_output=True, text=True).stdout.strip()  # fmt: skip
             assert mode == "host", f"container {cid} is on network {mode}, not the host's loopback"
-        shutil.copy2(survey_json, stack.folder / "surveys" / SURVEY_FILE)
+        # As docs/deployment.md: readable by the container's user ("plan" writes survey.json 0600).
+        dropped = stack.folder / "surveys" / SURVEY_FILE
+        shutil.copyfile(survey_json, dropped)
+        dropped.chmod(0o644)
         flying = time.monotonic()
         password = dotenv()["ARCHCAPTURE_MQTT_PASSWORD"]
         events = asyncio.run(_operate(int(stack.env["ARCHCAPTURE_MQTT_PORT"]), password, deadline_s))
