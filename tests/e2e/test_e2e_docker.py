@@ -173,15 +173,39 @@ def box_survey(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str
     return out / "survey.json", list(survey.photo_ids), (t.latitude_deg, t.longitude_deg, t.altitude_amsl_m)
 
 
+def _full_ids(ids: list[str]) -> list[str]:
+    if not ids:
+        return []
+    out = subprocess.run(["docker", "inspect", "-f", "{{.Id}}", *ids], capture_output=True, text=True)
+    return out.stdout.split()
+
+
+def _processes_of(containers: list[str]) -> list[int]:
+    """Host processes still in the cgroup of one of ``containers`` (their /proc/PID/cgroup names it)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                cgroup = (proc / "cgroup").read_text()
+            except OSError:
+                continue
+            if any(cid in cgroup for cid in containers):
+                found.append(int(proc.name))
+    return found
+
+
 def _fly(stack: Stack, survey_json: Path, photo_ids: list[str], deadline_s: float) -> dict[str, float]:
     """compose up, fly over MQTT, check geo.txt, compose down; the figures for docs/deployment.md."""
     figures: dict[str, float] = {}
     started = time.monotonic()
+    containers: list[str] = []
     try:
         up = stack.compose("up", "-d", "--no-build", "--wait", "--wait-timeout", "300", timeout_s=420)
         assert up.returncode == 0, (up.stdout[-2000:], up.stderr[-2000:], stack.compose("logs").stdout[-4000:])
         figures["up_s"] = time.monotonic() - started
-        for cid in stack.containers():
+        containers = _full_ids(stack.containers())
+        assert len(containers) == 3, "mosquitto, executor and the vehicle"
+        for cid in containers:
             mode = subprocess.run(["docker", "inspect", "-f", "{{.HostConfig.NetworkMode}}", cid],
                                   capture_output=True, text=True).stdout.strip()  # fmt: skip
             assert mode == "host", f"container {cid} is on network {mode}, not the host's loopback"
@@ -203,9 +227,8 @@ def _fly(stack: Stack, survey_json: Path, photo_ids: list[str], deadline_s: floa
         down = stack.compose("down", "-v", "--remove-orphans", "-t", "30", timeout_s=300)
     assert down.returncode == 0, down.stderr[-2000:]
     assert stack.containers() == [], "docker compose down left containers"
-    leftover = subprocess.run(["pgrep", "-f", "/opt/venv/bin/archcapture|build/px4_sitl_default/bin/px4 -d"],
-                              capture_output=True, text=True).stdout.split()  # fmt: skip
-    assert not leftover, f"processes of the stack still run after down: {leftover}"
+    leftover = _processes_of(containers)
+    assert not leftover, f"processes of the stack's containers still run after down: {leftover}"
     figures["total_s"] = time.monotonic() - started
     return figures
 
