@@ -122,9 +122,11 @@ services:
         condition: service_healthy
     healthcheck:
       # Healthy while the daemon answers a "status" command on its control socket (in the runs folder).
+      # The CLI imports the whole package first: on a loaded 2-core machine that alone took 23 s
+      # (the compose test saw 10 s time out mid-flight), hence the generous timeout.
       test: ["CMD", "archcapture", "control", "status", "--socket", "/data/runs/control.sock"]
-      interval: 15s
-      timeout: 10s
+      interval: 30s
+      timeout: 60s
       retries: 3
       start_period: 30s
     networks:
