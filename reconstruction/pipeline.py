@@ -83,16 +83,13 @@ def survey_poses(survey: Survey, kinds: set[MissionKind] | None = None) -> list[
 
 
 def survey_truth(survey: Survey, survey_path: Path | None = None) -> GroundTruth:
-    """The ground truth of the survey's site file (a relative path: as given, then beside the survey)."""
-    if not survey.site_file:
+    """The ground truth of the survey's site file, found by ``Survey.site_path`` (relative to survey.json)."""
+    site = survey.site_path(survey_path)
+    if site is None:
         raise SurveyFileError("the survey names no site file", field="site_file")
-    candidates = [Path(survey.site_file)]
-    if survey_path is not None:
-        candidates.append(survey_path.parent / survey.site_file)
-    for candidate in candidates:
-        if candidate.is_file():
-            return load_truth(candidate)
-    raise SurveyFileError(f"its site file {survey.site_file} is not found", field="site_file")
+    if not site.is_file():
+        raise SurveyFileError(f"its site file {site} is not found", field="site_file")
+    return load_truth(site)
 
 
 def _none_if_nan(value: float) -> float | None:
