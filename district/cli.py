@@ -41,6 +41,10 @@ def run(
         raise InputError("give --serial or --ray-address, not both", source="command line", field="--serial")
     report_mode = "none" if args.no_report else args.report
     t0 = time.perf_counter()
+    if not args.serial and (args.ray_address or os.environ.get("RAY_ADDRESS")):
+        from district.ray_connect import connect_ray
+
+        connect_ray(args.ray_address)  # a cluster that does not answer fails now, before the tile is built
     tile = build_tile(geo)
     kill = frozenset(b for b in os.environ.get(KILL_ENV, "").split(",") if b)
     order = WorkOrder(

@@ -3,10 +3,13 @@
 Ray's own connection code, given an address where nothing answers, retries with backoff for
 about 35 s (``ray://``, the client) or waits on the GCS for minutes (``host:port``), and
 ends in a traceback; a cluster with token authentication and no token on this machine ends in
-a paragraph-long ``AuthenticationError``. Here the address is first probed with a plain TCP
+a paragraph-long ``AuthenticationError``. Here the address is first probed: a plain TCP
 connect (a refused or unreachable port fails at once, a silent host after ``PROBE_S``), then
-Ray's connect runs under a watchdog so the whole attempt ends within ``CONNECT_DEADLINE_S``;
-every failure is one ``InputError`` line naming the address.
+a gRPC handshake (Ray's client server and its GCS both speak gRPC; a port that accepts and
+stays silent, or speaks something else, fails after ``HANDSHAKE_S``). Only an address that
+passes both gets Ray's own connect, under a watchdog of ``RAY_CONNECT_S`` (a real head's
+client server starts a process per driver, which takes a while on a busy head). Every failure
+is one ``InputError`` line naming the address.
 """
 
 from __future__ import annotations
@@ -15,15 +18,15 @@ import logging
 import os
 import socket
 import threading
-import time
 from typing import Any
 
 from missions.errors import InputError
 
-__all__ = ["CONNECT_DEADLINE_S", "CLIENT_PORT", "connect_ray", "host_port"]
+__all__ = ["CLIENT_PORT", "HANDSHAKE_S", "PROBE_S", "RAY_CONNECT_S", "connect_ray", "host_port"]
 
-CONNECT_DEADLINE_S = 18.0  # the whole connect, probe included (with start-up, the answer comes within 30 s)
-PROBE_S = 6.0  # the TCP probe's own limit (a host that drops packets)
+PROBE_S = 6.0  # the TCP probe's limit (a host that drops packets)
+HANDSHAKE_S = 8.0  # the gRPC handshake's limit: with start-up, "nothing answers" comes within 30 s
+RAY_CONNECT_S = 120.0  # Ray's own connect to an address that speaks gRPC (the head may be busy)
 CLIENT_PORT = 10001  # Ray client server's default port (``ray://host`` with no port)
 GCS_PORT = 6379  # Ray GCS's default port (``host`` with no port)
 LOCAL = ("auto", "local")  # Ray's own words for a cluster on this machine: nothing to probe
@@ -77,6 +80,28 @@ def _probe(address: str) -> None:
         raise _bad(address, f"nothing answers at {host}:{port} ({why.lower()})") from exc
 
 
+def _handshake(address: str) -> None:
+    """A gRPC channel to the address must become ready (HTTP/2 settings exchanged) within ``HANDSHAKE_S``.
+
+    Skipped when Ray is told to use TLS (``RAY_USE_TLS``): a plain channel cannot shake hands there.
+    """
+    if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+        return
+    import grpc
+
+    host, port = host_port(address)
+    target = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    channel = grpc.insecure_channel(target)
+    try:
+        grpc.channel_ready_future(channel).result(timeout=HANDSHAKE_S)
+    except grpc.FutureTimeoutError as exc:
+        raise _bad(
+            address, f"{host}:{port} accepts connections but does not speak gRPC (no Ray there?)"
+        ) from exc
+    finally:
+        channel.close()
+
+
 def _init_kwargs(address: str | None) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"logging_level": "WARNING", "log_to_driver": False}
     if address is None:
@@ -87,7 +112,7 @@ def _init_kwargs(address: str | None) -> dict[str, Any]:
 
 
 class _NotMainThreadNote(logging.Filter):
-    """Drops Ray's note that it set no SIGTERM handler (true, and expected: it connects off the main thread)."""
+    """Drops Ray's note that it set no SIGTERM handler (expected: it connects off the main thread)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
         return "SIGTERM handler is not set" not in record.getMessage()
@@ -113,7 +138,7 @@ def _init_with_deadline(ray: Any, address: str, deadline_s: float) -> None:
     finally:
         logging.getLogger("ray._private.worker").removeFilter(quiet)
     if not outcome:
-        raise _bad(address, f"something answers but no Ray cluster replied within {CONNECT_DEADLINE_S:.0f} s")
+        raise _bad(address, f"the Ray cluster did not let this driver connect within {RAY_CONNECT_S:.0f} s")
     error = outcome[0]
     if error is None:
         return
@@ -132,8 +157,9 @@ def _init_with_deadline(ray: Any, address: str, deadline_s: float) -> None:
 def connect_ray(address: str | None) -> Any:
     """The ``ray`` module, initialised: a local Ray with no address, else the cluster at ``address``.
 
-    ``address`` falls back to ``RAY_ADDRESS``; a cluster's address is probed first and the whole
-    connect bounded by ``CONNECT_DEADLINE_S``, each failure an ``InputError`` naming the address.
+    ``address`` falls back to ``RAY_ADDRESS``; a cluster's address is probed first (TCP, then a
+    gRPC handshake) and Ray's connect bounded by ``RAY_CONNECT_S``, each failure an ``InputError``
+    naming the address.
     """
     import ray
 
@@ -143,7 +169,7 @@ def connect_ray(address: str | None) -> Any:
     if address is None or address in LOCAL:
         ray.init(address=address, **_init_kwargs(None if address is None else address))
         return ray
-    t0 = time.perf_counter()
     _probe(address)
-    _init_with_deadline(ray, address, CONNECT_DEADLINE_S - (time.perf_counter() - t0))
+    _handshake(address)
+    _init_with_deadline(ray, address, RAY_CONNECT_S)
     return ray

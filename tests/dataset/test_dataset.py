@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
 from conftest import FlownRun, journal_rows, run_dataset, write_card
+from PIL import Image
 
 CLOCK_OFFSET_S = 7.4  # the camera's clock runs this far ahead of UTC (several seconds, as the issue asks)
 
@@ -231,7 +231,7 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(flown: FlownRun, tmp_p
 
 
 def test_damaged_jpegs_are_named_exit_2_and_every_other_file_is_tied(flown: FlownRun, tmp_path: Path) -> None:
-    """A truncated JPEG, one whose header is overwritten and an empty one: left out and named; the rest tied."""
+    """A truncated JPEG, one with its header overwritten, an empty one: left out and named; the rest tied."""
     records = _records(flown)
     card = write_card(tmp_path / "card", {c.file: c.utc_s + CLOCK_OFFSET_S for c in flown.captures})
     names = [str(r["file_name"]) for r in records]
@@ -253,7 +253,9 @@ def test_damaged_jpegs_are_named_exit_2_and_every_other_file_is_tied(flown: Flow
     lost = {str(r["photo_id"]) for r in records if r["file_name"] in (truncated, garbled, empty)}
     assert set(report["missing"]) == lost
     assert report["matched"] == len(records) - 3
-    assert sorted(p.name for p in (out / "images").iterdir()) == sorted(set(names) - {truncated, garbled, empty})
+    assert sorted(p.name for p in (out / "images").iterdir()) == sorted(
+        set(names) - {truncated, garbled, empty}
+    )
     copies = sorted((out / "images").iterdir())
     for image in copies:  # every copy whole
         with Image.open(image) as decoded:

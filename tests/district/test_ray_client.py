@@ -26,11 +26,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from test_district import FIVE, write_site  # tests/district is on sys.path (pytest prepend mode)
 
 import district.ray_connect
-
 from district.ray_connect import host_port
-from test_district import FIVE, write_site  # tests/district is on sys.path (pytest prepend mode)
 
 REPO = Path(__file__).resolve().parents[2]
 THREE = FIVE[:3]
@@ -52,7 +51,9 @@ def answers(port: int) -> bool:
         return False
 
 
-def plan(site: Path, out: Path, address: str, env: dict[str, str]) -> tuple[subprocess.CompletedProcess[str], float]:
+def plan(
+    site: Path, out: Path, address: str, env: dict[str, str]
+) -> tuple[subprocess.CompletedProcess[str], float]:
     t0 = time.perf_counter()
     done = subprocess.run(
         [sys.executable, "-m", "archcapture", "plan", str(site), "-o", str(out), "--report", "none",
