@@ -1,4 +1,5 @@
-"""A plain ``pip install .`` into a fresh venv gives a renderer that works: one photo rendered.
+"""A plain ``pip install .`` into a fresh venv gives a working check: one photo rendered, and
+``archcapture reconstruct`` on a small planned box survey exits 0 with one model.
 
 This is the install a new user does (no Makefile step, no pin): pip resolves the project's own
 dependencies (moderngl and its glcontext loader), the system needs only Mesa's EGL and llvmpipe
@@ -8,6 +9,7 @@ took several minutes on the 2 shared cores, so it is opt-in: ``ARCHCAPTURE_SLOW_
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -66,5 +68,37 @@ def test_plain_pip_install_renders_a_photo(tmp_path: Path) -> None:
         cwd=tmp_path,
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    figures = __import__("json").loads(done.stdout.strip().splitlines()[-1])
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["shape"][1:] == [320, 3] and figures["std"] > 20
+
+    archcapture = env_dir / "bin" / "archcapture"
+    good = write_site(tmp_path / "site10", k=10)  # the 20-photo survey of the box
+    done = subprocess.run(
+        [str(archcapture), "plan", str(good), "-o", str(tmp_path / "plan")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=clean,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    done = subprocess.run(
+        [
+            str(archcapture),
+            "reconstruct",
+            str(tmp_path / "plan" / "survey.json"),
+            "-o",
+            str(tmp_path / "rec"),
+            "--width",
+            "960",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1200,
+        env=clean,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout)
+    assert report["results"][0]["models"] == 1, report["results"][0]
