@@ -159,9 +159,15 @@ def _broker(tmp_path: Path) -> tuple[subprocess.Popen[bytes], int]:
     conf = (REPO / "deploy/mosquitto/mosquitto.conf").read_text(encoding="utf-8")
     conf = conf.replace("/mosquitto/config/", f"{REPO}/deploy/mosquitto/").replace("/mosquitto/data/", f"{tmp_path}/")
     conf = re.sub(r"^listener 1883$", f"listener {port} 127.0.0.1", conf, flags=re.M)
-    conf = re.sub(r"^log_dest stdout$", f"log_dest file {tmp_path}/mosquitto.log", conf, flags=re.M)
+    # Started as root, mosquitto drops to its own user, which may not write tmp_path: its log goes to
+    # our file through stdout, and nothing needs to persist.
+    conf = re.sub(r"^persistence true$", "persistence false", conf, flags=re.M)
     (tmp_path / "mosquitto.conf").write_text(conf, encoding="utf-8")
-    process = subprocess.Popen([str(MOSQUITTO), "-c", str(tmp_path / "mosquitto.conf")], start_new_session=True)
+    with (tmp_path / "mosquitto.log").open("wb") as log:
+        process = subprocess.Popen(
+            [str(MOSQUITTO), "-c", str(tmp_path / "mosquitto.conf")], stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )  # fmt: skip
     deadline = time.monotonic() + 10
     while True:
         with socket.socket() as probe:
