@@ -29,11 +29,9 @@ COPY reconstruction/ reconstruction/
 COPY district/ district/
 COPY examples/ examples/
 # A plain (not editable) install into /opt/venv; the dependencies' own test suites and byte code
-# are dropped (nothing imports them). pyrender pins PyOpenGL 3.1.0, whose OSMesa binding is too old
-# for offscreen rendering: as the Makefile, install 3.1.10 over it while pyrender is a dependency.
+# are dropped (nothing imports them).
 RUN python3 -m venv /opt/venv \
     && python -m pip install . \
-    && (! python -m pip show --quiet pyrender 2>/dev/null || python -m pip install "PyOpenGL==3.1.10") \
     && find /opt/venv -depth -type d \( -name tests -o -name __pycache__ \) -path '*/site-packages/*' -exec rm -rf {} + \
     && archcapture --version
 
@@ -44,12 +42,12 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PATH=/opt/venv/bin:$PATH \
     MPLBACKEND=Agg \
     ARCHCAPTURE_SITES=/opt/archcapture/examples/sites
-# What the package calls outside Python: exiftool (dataset geotags) and Mesa's offscreen
-# renderers (OSMesa, EGL and the software DRI drivers) for "archcapture reconstruct".
+# What the package calls outside Python: exiftool (dataset geotags) and Mesa's headless EGL with
+# its software (llvmpipe) driver, on which moderngl renders for "archcapture reconstruct".
 # One unprivileged account owns the data folders (surveys in, run directories out).
 RUN apt-get update \
     && apt-get install -y --no-install-recommends ca-certificates python3 libimage-exiftool-perl \
-       libosmesa6 libegl1 libgl1-mesa-dri libgomp1 \
+       libegl1 libegl-mesa0 libgl1-mesa-dri libgomp1 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --create-home --uid 1000 --user-group archcapture \
     && mkdir -p /data/surveys /data/runs \
