@@ -32,11 +32,14 @@ ROW = REPO / "examples/sites/denhaag-3dbag-row/site.yaml"
 
 
 def test_baselines_import_nothing_of_the_planner() -> None:
+    """Beyond what the reconstruction check's pose type brings in itself, no planning module loads."""
     code = (
-        "import sys; sys.path.insert(0, 'benchmarks'); import baselines; "
-        "from missions.site import read_site; "
+        "import sys; sys.path.insert(0, 'benchmarks'); import reconstruction.render; "
+        "before = {m for m in sys.modules if m.split('.')[0] == 'planning'}; "
+        "import baselines; from missions.site import read_site; "
         f"baselines.uniform_survey(read_site({str(BOX)!r})); "
-        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'planning'))"
+        f"baselines.nadir_survey(read_site({str(BOX)!r})); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'planning' and m not in before))"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
