@@ -9,14 +9,14 @@ def _wanted(config: pytest.Config) -> bool:
     return "unseen" in (config.getoption("markexpr") or "")
 
 
-def pytest_report_header(config: pytest.Config) -> str | None:
-    """Print the seeds drawn for this run, so a failure can be replayed."""
+def pytest_report_collectionfinish(config: pytest.Config, items: list[pytest.Item]) -> str | None:
+    """Print the seeds drawn for this run (after collection: this conftest is not an initial one)."""
     if not _wanted(config):
         return None
     import test_random_sites
 
     seeds = ",".join(map(str, test_random_sites.SEEDS))
-    return f"unseen seeds: {seeds} (replay: {test_random_sites.SEEDS_ENV}=...)"
+    return f"unseen seeds: {seeds} (replay: {test_random_sites.SEEDS_ENV}={seeds})"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
