@@ -5,7 +5,7 @@ site ``random_sites.py`` generates (footprint box / L / U / T / courtyard / towe
 trees 1-6 m from the walls, neighbours 3-8 m away, flat declared obstacles or a sloping DSM).
 No development run can have seen them, so only these may be called "never tuned on"
 (docs/acceptance.md lists the sites the planner was developed against). The seeds are printed
-in the header and in every test id; replay a run with ``ARCHCAPTURE_UNSEEN_SEEDS=s1,s2,...``
+after collection and in every test id; replay a run with ``ARCHCAPTURE_UNSEEN_SEEDS=s1,s2,...``
 (``ARCHCAPTURE_UNSEEN_COUNT`` changes how many are drawn).
 
 Each site is planned with the real CLI and its flown ``plans/flight-NN.plan`` files are judged
