@@ -316,7 +316,7 @@ def _emit(results: dict[str, Any], meta: dict[str, Any], args: argparse.Namespac
     blob = {"meta": meta, "sites": results}
     if args.out is not None:
         args.out.write_text(json.dumps(blob, indent=1) + "\n", encoding="utf-8")
-    text = table(results) + "\n\n" + summary(results)
+    text = table(results) + "\n\n```\n" + summary(results) + "\n```"
     if args.markdown is not None:
         args.markdown.write_text(text + "\n", encoding="utf-8")
     if args.img is not None:
