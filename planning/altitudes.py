@@ -323,6 +323,7 @@ def over_roof_layer(scene: Scene, layer: Layer, roof_m: float) -> Layer | None:
 
 BRIDGE_PITCH_DEG = -45.0  # a bridge layer looks down this steeply: 45 deg from the wall layers' views
 # and from the roof's nadir views, the most either pair turns (Smith et al. 2018's matchability midpoint)
+BRIDGE_NOTE = "bridge layer"  # what marks a bridge layer (its missions plan no free-space tours)
 BRIDGE_ROWS_M = 2.0  # a bridge layer answers for the top this much of its band's wall
 
 
@@ -344,4 +345,4 @@ def bridge_layer(scene: Scene, lo: float, hi: float) -> Layer | None:
         return None
     resp_lo = max(lo, hi - BRIDGE_ROWS_M)
     slice_z = float(np.clip(hi - 0.05, lo + 0.05, hi - 0.05))
-    return Layer(alt, slice_z, lo, hi, BRIDGE_PITCH_DEG, resp_lo, hi - 0.25, "bridge layer")
+    return Layer(alt, slice_z, lo, hi, BRIDGE_PITCH_DEG, resp_lo, hi - 0.25, BRIDGE_NOTE)

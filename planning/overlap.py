@@ -40,7 +40,9 @@ def window_spacing_m(camera: Camera, distance_m: float) -> float:
 
 def _base_directions(positions: FloatArray, targets: Sequence[FloatArray]) -> FloatArray:
     """The direction (math radians) from every position to the nearest point of the target walls."""
-    walls = shapely.union_all([shapely.LinearRing(r) for r in targets])
+    # a plain collection, no union: noding a crowded site's rings costs seconds, and the nearest
+    # point needs none
+    walls = shapely.MultiLineString([shapely.LineString(r) for r in targets])
     near = shapely.get_coordinates(shapely.shortest_line(shapely.points(positions), walls))[1::2]
     return np.arctan2(near[:, 1] - positions[:, 1], near[:, 0] - positions[:, 0])
 

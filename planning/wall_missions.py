@@ -15,7 +15,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from missions.model import MissionKind
-from planning.altitudes import Layer, vertical_clearance_m
+from planning.altitudes import BRIDGE_NOTE, Layer, vertical_clearance_m
 from planning.boundary import building_at
 from planning.fmm import ClearanceGrid
 from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tours
@@ -203,7 +203,10 @@ def _wall_mission(
         )
         loop_vis = layer_visibility(ctx, cands, patches)
         timer.lap("visibility")
-        if _served(loop_vis, plan.k) < plan.k * len(patches):
+        # a bridge layer's rows are the band layers' to cover: it needs its loop over the roof edge,
+        # not free-space tours for the views its loop misses (on a crowded site they cost a third
+        # of the planning time)
+        if _served(loop_vis, plan.k) < plan.k * len(patches) and layer.note != BRIDGE_NOTE:
             free = _free_plan(ctx, mid, loop, patches, notes)
             if free is not None and free[2] > _served(loop_vis, plan.k):
                 return free[0], free[1]
