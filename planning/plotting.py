@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from shapely.geometry.base import BaseGeometry
@@ -244,16 +245,13 @@ def plot_viewgraph(path: Path, graph: Any, outline: BaseGeometry) -> Path:
     for c, members in enumerate(graph.components):
         comp[list(members)] = c
     bridges = {tuple(b) for b in graph.bridges}
+    pairs = np.array([(a, b) for a, b, _ in graph.edges], dtype=int).reshape(-1, 2)
+    red = np.array([(int(a), int(b)) in bridges for a, b in pairs], dtype=bool)
     for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
-        for a, b, _ in graph.edges:
-            red = (a, b) in bridges
-            ax.plot(
-                [pos[a, i], pos[b, i]],
-                [pos[a, j], pos[b, j]],
-                color="red" if red else "0.7",
-                lw=1.5 if red else 0.3,
-                zorder=1,
-            )
+        # one collection per kind: thousands of pairs drawn one plot call each took seconds
+        segs = np.stack([pos[pairs[:, 0]][:, [i, j]], pos[pairs[:, 1]][:, [i, j]]], axis=1)
+        ax.add_collection(LineCollection(segs[~red], colors="0.7", linewidths=0.3, zorder=1))
+        ax.add_collection(LineCollection(segs[red], colors="red", linewidths=1.5, zorder=1))
         if len(pos):
             ax.scatter(pos[:, i], pos[:, j], c=comp, cmap="tab10", vmin=0, vmax=9, s=10, zorder=2)
         art = list(graph.articulation)
