@@ -284,7 +284,6 @@ def write_report(
                 roof = evaluate_roof(survey, scene, mesh=check.mesh) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
                 graph = survey_viewgraph(survey, scene, check=check)
-                write_viewgraph(graph, out / "viewgraph.json")
                 if on_stage is not None:
                     on_stage("3-D check", time.perf_counter() - t0)
             if meanwhile is not None:
@@ -293,6 +292,8 @@ def write_report(
             on_stage("pictures (drawn alongside)", time.perf_counter() - t_pictures)
         for picture, _ in jobs:
             picture.replace(out / picture.name)
+        if graph is not None:  # written once the plan's outputs are: a refused plan leaves none
+            write_viewgraph(graph, out / "viewgraph.json")
         names = [picture.name for picture, _ in jobs]
         if pictures and graph is not None:
             from planning.plotting import plot_viewgraph
