@@ -3,8 +3,8 @@
 
 This is the install a new user does (no Makefile step, no pin): pip resolves the project's own
 dependencies (moderngl and its glcontext loader), the system needs only Mesa's EGL and llvmpipe
-(``make egl``). It reuses pip's cache but still unpacks every wheel (ray, pycolmap, ...), which
-took several minutes on the 2 shared cores, so it is opt-in: ``ARCHCAPTURE_SLOW_TESTS=1``.
+(``make egl``). It reuses pip's cache but still unpacks every wheel (ray, pycolmap, ...): a few
+minutes, which the default run (and so CI) pays, since this is the install the README promises.
 """
 
 from __future__ import annotations
@@ -37,10 +37,6 @@ print(json.dumps({"shape": list(photo.shape), "std": float(photo.std())}))
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(
-    os.environ.get("ARCHCAPTURE_SLOW_TESTS") != "1",
-    reason="slow (a full pip install): ARCHCAPTURE_SLOW_TESTS=1",
-)
 def test_plain_pip_install_renders_a_photo(tmp_path: Path) -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     from test_reconstruction import write_site
