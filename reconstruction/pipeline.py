@@ -299,23 +299,11 @@ def reconstruct_survey(
         )
     tagged = run_poses(run_dir)
     log = find_truth_log(run_dir) if not options.ideal else None
-    if log is not None:
-        true = truth_log_poses(survey, tagged, log)
-        return reconstruct_poses(
-            truth,
-            survey.camera,
-            tagged,
-            out,
-            width_px=width_px,
-            settings=settings,
-            poses_from="flown",
-            options=options,
-            true_poses=true,
-        )
+    true = truth_log_poses(survey, tagged, log) if log is not None else None
     notes = (
-        []
-        if options.ideal
-        else [f"{run_dir}: no simulator truth log; photos rendered at the geotags plus the execution error"]
+        [f"{run_dir}: no simulator truth log; photos rendered at the geotags plus the execution error"]
+        if log is None and not options.ideal
+        else []
     )
     return reconstruct_poses(
         truth,
@@ -326,5 +314,6 @@ def reconstruct_survey(
         settings=settings,
         poses_from="flown",
         options=options,
+        true_poses=true,
         notes=notes,
     )
