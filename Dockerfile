@@ -44,10 +44,12 @@ ENV DEBIAN_FRONTEND=noninteractive \
     ARCHCAPTURE_SITES=/opt/archcapture/examples/sites
 # What the package calls outside Python: exiftool (dataset geotags) and Mesa's headless EGL with
 # its software (llvmpipe) driver, on which moderngl renders for "archcapture reconstruct".
+# glcontext's EGL backend loads libGL.so.1 as well as libEGL.so.1: libgl1 (GLVND) is no
+# dependency of the three EGL packages, and without it "reconstruct" stops at "libGL.so not loaded".
 # One unprivileged account owns the data folders (surveys in, run directories out).
 RUN apt-get update \
     && apt-get install -y --no-install-recommends ca-certificates python3 libimage-exiftool-perl \
-       libegl1 libegl-mesa0 libgl1-mesa-dri libgomp1 \
+       libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgomp1 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --create-home --uid 1000 --user-group archcapture \
     && mkdir -p /data/surveys /data/runs \

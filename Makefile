@@ -39,11 +39,13 @@ exiftool:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libimage-exiftool-perl; }
 
 # The reconstruction check renders offscreen with moderngl on a headless EGL context: Mesa's EGL
-# and its llvmpipe driver run it on the CPU, no display (libGL.so.1 comes with libgl1, a dependency).
+# and its llvmpipe driver run it on the CPU, no display. glcontext loads libGL.so.1 too: libgl1 is no
+# dependency of the EGL packages (a bare Debian image without it fails "libGL.so not loaded").
 egl:
-	@{ ldconfig -p 2>/dev/null | grep -q libEGL_mesa.so && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; } || { \
+	@{ ldconfig -p 2>/dev/null | grep -q libEGL_mesa.so && ldconfig -p | grep -q 'libGL\.so\.1 ' \
+	   && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; } || { \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri; }
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri; }
 
 demo: $(STAMP)
 	$(BIN)/archcapture demo $(DEMO_ARGS)

@@ -228,7 +228,7 @@ def _context() -> Any:
     except Exception as exc:  # glcontext raises plain Exception/ValueError with the loader's message
         raise RenderError(
             f"no headless OpenGL (EGL) context: {exc}".splitlines()[0]
-            + " (install Debian's libegl1 libegl-mesa0 libgl1-mesa-dri: make egl)"
+            + " (install Debian's libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri: make egl)"
         ) from exc
 
 

@@ -254,3 +254,41 @@ def test_px4_profile_flies_the_box_survey_started_over_mqtt(
     figures = _fly(stack, survey_json, photo_ids, deadline_s=1500)
     print(f"\nmake images {images:.0f} s; px4 profile: {figures}")
 
+
+
+IMAGE = "archcapture:latest"  # docker-compose.yml's executor image, built by "make images"
+
+
+def _in_image(out: Path, *args: str, timeout_s: float) -> subprocess.CompletedProcess[str]:
+    """One ``archcapture`` command in a throw-away container with no network, ``out`` at /data/out."""
+    command = ["docker", "run", "--rm", "--network", "none", "-v", f"{out}:/data/out", IMAGE, *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+
+
+@pytest.mark.timeout(BUILD_TIMEOUT_S + 1800)
+def test_reconstruct_in_the_image_gives_one_model(images: float, tmp_path: Path) -> None:
+    """Issue 21: ``plan`` then ``reconstruct`` (realistic, the default) of the box inside the image,
+    as its unprivileged user with no network: exit 0, every planned photo rendered, one model. The
+    image's headless EGL (Mesa llvmpipe) is what renders; a missing GL library fails here."""
+    out = tmp_path / "out"
+    out.mkdir()
+    os.chown(out, 1000, 1000)  # the image's user
+    site = "/opt/archcapture/examples/sites/synthetic-box/site.yaml"
+    plan = _in_image(out, "plan", site, "-o", "/data/out/plan", "--no-progress", timeout_s=900)
+    assert plan.returncode == 0, plan.stderr[-3000:]
+    missions = json.loads((out / "plan" / "survey.json").read_text(encoding="utf-8"))["missions"]
+    planned = sum(item["kind"] == "photo" for mission in missions for item in mission["items"])
+    started = time.monotonic()
+    recon = ("reconstruct", "/data/out/plan/survey.json", "-o", "/data/out/rec", "--width", "800", "--json")
+    done = _in_image(out, *recon, timeout_s=1800)
+    seconds = time.monotonic() - started
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout)
+    assert report["settings"]["mode"] == "realistic"
+    assert report["photos"] == planned == len(list((out / "rec" / "images").glob("*.jpg")))
+    (result,) = report["results"]
+    assert result["models"] == 1, result["model_sizes"]
+    assert sum(result["model_sizes"]) == result["registered_photos"] <= planned
+    wall = {c["tolerance_m"]: c["walls"] for c in result["completeness"]}
+    print(f"\nreconstruct in {IMAGE}: {seconds:.0f} s, {result['registered_photos']}/{planned} registered, "
+          f"1 model, walls within 0.2 m {wall[0.2]:.1%}")  # fmt: skip

@@ -107,7 +107,9 @@ def test_final_stage_has_what_the_package_calls_and_no_compiler() -> None:
     pip's build files stay in the build stage, only the venv and the example sites come over."""
     build, final = stages()
     installed = " ".join(args for keyword, args in final if keyword == "RUN")
-    for package in ("python3", "libimage-exiftool-perl", "libegl1", "libegl-mesa0", "libgl1-mesa-dri"):
+    # libgl1: glcontext's EGL backend loads libGL.so.1 too, and no EGL package depends on it.
+    packages = ("python3", "libimage-exiftool-perl", "libegl1", "libegl-mesa0", "libgl1", "libgl1-mesa-dri")
+    for package in packages:
         assert f" {package} " in f" {installed} ", package
     assert "build-essential" not in installed and "pip install" not in installed
     assert "build-essential" in " ".join(args for keyword, args in build if keyword == "RUN")
