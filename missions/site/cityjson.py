@@ -14,6 +14,8 @@ target becomes the site's ``building_mesh``; every other building whose footprin
 ``neighbour_radius_m`` of the target's is a neighbour: an obstacle prism (its footprint up to
 its highest point, conservative for pitched roofs) and part of the site mesh (its real shape,
 for occlusion). The origin defaults to the target's footprint centre on its lowest vertex.
+Without ``building_id`` a file of several buildings is a district tile (``missions.site.district``):
+every building is such a prism and every building's mesh is part of the site mesh.
 
 Every problem is one ``SiteError`` naming the file and the field: not CityJSON, a missing or
 unknown ``metadata.referenceSystem``, a ``building_id`` that is no CityObject, a building with
@@ -45,6 +47,7 @@ __all__ = [
     "CITYJSON_VERSIONS",
     "CityBuilding",
     "CityModel",
+    "building_prism",
     "check_target_id",
     "footprint",
     "is_cityjson",
@@ -298,16 +301,27 @@ def neighbour_parts(
     for building in model.buildings:
         if building.id == target.id:
             continue
-        mesh = local_mesh(model, building, frame)
-        foot = footprint(mesh)
-        if foot.is_empty or foot.area < MIN_AREA_M2 or foot.distance(target_foot) > radius_m:
+        part, mesh = building_prism(model, building, frame)
+        if part is None or part.footprint.distance(target_foot) > radius_m:
             continue
-        height = building.highest_m - building.lowest_m
-        if height <= 0.0:
-            continue
-        parts.append(SitePart(foot, 0.0, height, building.id))
+        parts.append(part)
         meshes.append(mesh)
     return parts, meshes
+
+
+def building_prism(
+    model: CityModel, building: CityBuilding, frame: LocalFrame
+) -> tuple[SitePart | None, trimesh.Trimesh]:
+    """A building as a prism (its footprint from its ground up to its highest point) and its local mesh.
+
+    The prism is None for a building with no area seen from above or no height (nothing to fly round).
+    """
+    mesh = local_mesh(model, building, frame)
+    foot = footprint(mesh)
+    height = building.highest_m - building.lowest_m
+    if foot.is_empty or foot.area < MIN_AREA_M2 or height <= 0.0:
+        return None, mesh
+    return SitePart(foot, 0.0, height, building.id), mesh
 
 
 def check_target_id(site: SiteFile, model: CityModel) -> CityBuilding:

@@ -50,11 +50,12 @@ class Origin(LatLon):
 
 
 class TargetFilter(_Strict):
-    """Which buildings of a many-building file are targets: by property values, or inside a polygon.
+    """Which buildings of a many-building file are targets: by property values, in a polygon, near the origin.
 
-    ``property`` defaults to the building id property; a building is a target when any of its
-    features has one of the values ``in`` (compared as text), or when its footprint's centroid
-    lies inside ``polygon`` (a ring of ``[lon, lat]`` positions).
+    ``property`` defaults to the building id property (a CityJSON file: the CityObject id); a
+    building is a target when any of its features has one of the values ``in`` (compared as
+    text), when its footprint's centroid lies inside ``polygon`` (a ring of ``[lon, lat]``
+    positions), or when that centroid lies within ``radius_m`` of the site's ``origin``.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True)
@@ -64,11 +65,15 @@ class TargetFilter(_Strict):
     polygon: (
         Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=4)] | None
     ) = None
+    radius_m: float | None = Field(default=None, gt=0.0, le=MAX_ORIGIN_DISTANCE_M)
 
     @model_validator(mode="after")
     def _one_filter(self) -> TargetFilter:
-        if (self.in_ is None) == (self.polygon is None):
-            raise ValueError("give exactly one of 'in' (a list of values) or 'polygon' (a [lon, lat] ring)")
+        if [self.in_, self.polygon, self.radius_m].count(None) != 2:
+            raise ValueError(
+                "give exactly one of 'in' (a list of values), 'polygon' (a [lon, lat] ring) or 'radius_m' "
+                "(metres round the origin)"
+            )
         if self.polygon is not None:
             check_ring(self.polygon, "polygon")
         return self
@@ -81,7 +86,8 @@ class SiteFile(_Strict):
     origin: Origin | None = Field(default=None, description="default: the footprint centroid, alt 0")
     building: str | None = Field(
         default=None,
-        description="GeoJSON of the target building (levels, parts), or a CityJSON city model (with building_id)",
+        description="GeoJSON of the target building (levels, parts), or a CityJSON city model (building_id: "
+        "one target; without it a district of its buildings)",
     )
     building_id: str | None = Field(
         default=None,
@@ -151,6 +157,8 @@ class SiteFile(_Strict):
             raise ValueError("targets and building_id_property need building (a GeoJSON of many buildings)")
         if self.building is None and self.building_id is not None:
             raise ValueError("building_id needs building (a CityJSON city model)")
+        if self.building_id is not None and self.targets is not None:
+            raise ValueError("give building_id (one target) or targets (a district), not both")
         return self
 
     def path_of(self, relative: str) -> Path:

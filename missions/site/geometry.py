@@ -17,7 +17,15 @@ from missions.site.file import MAX_ORIGIN_DISTANCE_M, LatLon, SiteFile, load_sit
 from missions.site.footprints import SitePart, load_levels, load_obstacles, local_parts
 from missions.site.meshes import mesh_centre_lonlat, read_mesh, to_local_mesh
 
-__all__ = ["SiteGeometry", "check_building_limits", "check_limits", "local_point", "read_site", "site_frame"]
+__all__ = [
+    "SiteGeometry",
+    "check_building_limits",
+    "check_limits",
+    "joined_meshes",
+    "local_point",
+    "read_site",
+    "site_frame",
+]
 
 
 def site_frame(
@@ -177,7 +185,7 @@ def _city_target(
     return frame, notes, [], mesh, neighbours, meshes
 
 
-def _joined(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh | None:
+def joined_meshes(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh | None:
     """One site mesh of the given ones (the file's ``mesh`` and a city model's neighbours), None for none."""
     if not meshes:
         return None
@@ -209,7 +217,7 @@ def read_site(site_path: str | Path) -> SiteGeometry:
         neighbours, meshes = [], []
     if site.mesh is not None:
         meshes = [to_local_mesh(site, read_mesh(site, site.mesh, "mesh"), frame, "mesh"), *meshes]
-    site_mesh = _joined(meshes)
+    site_mesh = joined_meshes(meshes)
     obstacles = [*load_obstacles(site, frame), *neighbours]
     dem = read_dem(site, frame) if site.dem is not None else None
     takeoff_xy = None
