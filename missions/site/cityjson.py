@@ -333,7 +333,7 @@ def check_target_id(site: SiteFile, model: CityModel) -> CityBuilding:
     known = ", ".join(b.id for b in model.buildings[:3])
     raise SiteError(
         f"required: {model.source} holds {len(model.buildings)} buildings (e.g. {known}); name the target's "
-        "CityObject id",
+        "CityObject id (archcapture plan plans them all as a district)",
         source=site.source_path,
         field="building_id",
     )

@@ -225,14 +225,17 @@ def _city_targets(
     """The CityObject ids ``targets`` selects among a CityJSON tile's buildings (all without it)."""
     targets, source = site.targets, model.source
     ids = tuple(b.id for b in buildings)
-    if targets is None or targets.radius_m is not None:
-        return _within_radius(site, buildings, ids, source)
-    if targets.property is not None or site.building_id_property is not None:
+    named = "building_id_property" if site.building_id_property is not None else None
+    if targets is not None and targets.property is not None:
+        named = "targets.property"
+    if named is not None:
         raise SiteError(
             "a CityJSON tile's buildings are told apart by their CityObject id: drop it",
             source=site.source_path,
-            field="targets.property" if targets.property is not None else "building_id_property",
+            field=named,
         )
+    if targets is None or targets.radius_m is not None:
+        return _within_radius(site, buildings, ids, source)
     if targets.in_ is not None:
         for k, value in enumerate(targets.in_):
             if str(value) not in ids:

@@ -185,6 +185,7 @@ BAD = [
         "targets: {polygon: [[4.0, 52.0], [4.001, 52.0], [4.001, 52.001], [4.0, 52.0]]}",
         "site.yaml: targets.polygon: selects no building of",
     ),
+    ("a property", "building_id_property: identificatie", "site.yaml: building_id_property: a CityJSON tile"),
     ("two filters", f"{ORIGIN_LINE}\ntargets: {{radius_m: 20, in: [a]}}", "site.yaml: targets: "),
 ]
 
