@@ -178,6 +178,11 @@ class WatchSteps(FlightState):
             return
         slot, why = due
         self.journal.record_event("shutter", {"photo_id": slot.photo_id, "why": why})
+        # Its capture is awaited now (before PX4's MISSION_ITEM_REACHED for it, which may lag):
+        # the attribution takes it for this photo, and a capture that never comes is a miss.
+        self._track.watches.setdefault(
+            slot.photo_id, _PhotoWatch(slot.photo_id, time.monotonic() + self.options.miss_grace_s)
+        )
         # MAV_CMD_DO_SET_MISSION_CURRENT, sent exactly once (a re-sent one would shoot again, wherever
         # the vehicle is by then; MAVSDK's MISSION_SET_CURRENT waits for a MISSION_CURRENT naming the
         # capture item, which never comes: PX4 is past it at once). Lost: PX4 shoots when its hold ends.
