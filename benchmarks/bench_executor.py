@@ -127,6 +127,7 @@ def _first_upload(run_dir: Path) -> list[dict[str, object]]:
 # -- precision ---------------------------------------------------------------------------------
 NOISE_M = 2.0
 WIND = "4.0,3.0"  # 5 m/s
+PRECISE: list[str] = ["--precise-capture"]  # --baseline: [] (PX4 shoots when its hold ends)
 PLOT = Path(__file__).resolve().parents[1] / "docs" / "img" / "executor-pose-errors.png"
 
 
@@ -144,7 +145,7 @@ def box_116() -> Survey:
 def _fly(survey_file: Path, url: str, run_dir: Path, *extra: str) -> list[str]:
     return [
         sys.executable, "-m", "archcapture", "fly", *([str(survey_file)] if survey_file else []),
-        "--connect", url, "--run-dir", str(run_dir), "--auto-continue", *extra,
+        "--connect", url, "--run-dir", str(run_dir), "--auto-continue", *PRECISE, *extra,
     ]  # fmt: skip
 
 
@@ -248,7 +249,10 @@ def main() -> None:
     parser.add_argument("--precision", action="store_true", help="only the pose-precision runs")
     parser.add_argument("--survey", type=Path, help="survey.json to fly (default: the 116-photo box)")
     parser.add_argument("--speed", type=float, default=5.0, help="simulator speed (the executor reacts in wall time)")
+    parser.add_argument("--baseline", action="store_true", help="without --precise-capture (PX4's hold, then the shot)")
     args = parser.parse_args()
+    if args.baseline:
+        PRECISE.clear()
     survey = Survey.model_validate_json(args.survey.read_text()) if args.survey else box_116()
     bench_precision(survey, args.speed)
     if not args.precision:

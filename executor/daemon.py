@@ -115,6 +115,7 @@ class Daemon:
                         camera_miss=self.settings.camera_miss,
                         auto_resume=self.settings.auto_continue,
                         on_failure=self.settings.on_failure,
+                        precise_capture=self.settings.precise_capture,
                     ),
                     on_stop=self.settings.on_stop,
                 )

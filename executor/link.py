@@ -111,7 +111,7 @@ class Snapshot:
     ground_speed_m_s: float = math.nan  # horizontal
     climb_rate_m_s: float = math.nan
     position_t: float = 0.0  # when the last global position arrived (monotonic)
-    # The vehicle's clock (GLOBAL_POSITION_INT.time_boot_ms): waits the vehicle must keep to (a
+    # The vehicle's clock (time_boot_ms of its gimbal status): waits the vehicle must keep to (a
     # photo's hold) are measured in its time, which a fast-time simulator runs faster than ours.
     boot_s: float = math.nan
     boot_t: float = 0.0  # when boot_s arrived (monotonic)
@@ -253,7 +253,6 @@ class Link:
         streams: dict[str, Callable[[], Coroutine[Any, Any, None]]] = {
             "executor.link.heartbeat": lambda: self._direct("HEARTBEAT", self._on_heartbeat),
             "executor.link.captures": lambda: self._direct("CAMERA_IMAGE_CAPTURED", self._on_capture),
-            "executor.link.clock": lambda: self._direct("GLOBAL_POSITION_INT", self._on_clock),
             "executor.link.reached": lambda: self._direct("MISSION_ITEM_REACHED", self._on_reached),
             "executor.link.current": lambda: self._direct("MISSION_CURRENT", self._on_current),
             "executor.link.gimbal": lambda: self._direct("GIMBAL_DEVICE_ATTITUDE_STATUS", self._on_gimbal),
@@ -355,6 +354,10 @@ class Link:
         )
 
     def _on_gimbal(self, f: dict[str, Any], sysid: int, compid: int) -> None:
+        # The vehicle's clock rides on the gimbal status (5 Hz on PX4 with a gimbal): a direct
+        # subscription to GLOBAL_POSITION_INT would take that message from MAVSDK's telemetry
+        # plugin (position and heading then go stale).
+        self._on_clock(f, sysid, compid)
         q = f.get("q")
         if not isinstance(q, list) or len(q) != 4 or not all(isinstance(v, int | float) for v in q):
             return
