@@ -38,6 +38,8 @@ from executor.flight_captures import CaptureSteps
 from executor.flight_resume import ResumeSteps
 from executor.flight_handover import HandOverSteps
 from executor.flight_state import _AIRBORNE, FlightOptions, Inputs, Phase, select_phase
+from executor.link import PxMode
+from missions.mavlink_items import RawItem
 from missions.errors import FlightError
 
 __all__ = ["FlightOptions", "FlightRunner", "Inputs", "Phase", "select_phase"]

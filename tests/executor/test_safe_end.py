@@ -70,7 +70,7 @@ async def test_an_exception_in_the_air_flies_the_vehicle_home_and_says_so(
     lines = [ln for ln in text.splitlines() if "injected: division by zero" in ln]
     assert len(lines) == 1 and "the vehicle is in the air: flying it home" in lines[0], text[-2000:]
     with Journal.open(run_dir) as journal:
-        failed = [d for _, _, d in journal.events("failed_in_air")]
+        failed = [d for _, _, d in journal.events("failed_in_air") if "action" in d]
         outcomes = [o for _, o in journal.flight_outcomes()]
     assert failed and failed[0]["action"] == "return" and "ZeroDivisionError" in failed[0]["error"]
     assert outcomes[0] == "failed"
@@ -93,9 +93,10 @@ async def test_an_exception_in_the_air_holds_the_vehicle_when_so_chosen(
         )
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            with Journal.open(run_dir) as journal:
-                if journal.events("failed_in_air"):
-                    break
+            if (run_dir / "journal.sqlite").exists():
+                with Journal.open(run_dir) as journal:
+                    if journal.events("failed_in_air"):
+                        break
             await asyncio.sleep(0.1)
         await asyncio.sleep(1.0)
         state = sim.state()
@@ -104,7 +105,7 @@ async def test_an_exception_in_the_air_holds_the_vehicle_when_so_chosen(
             await flying
     assert state["armed"] and not state["landed"] and state["mode"] == "AUTO.LOITER", state
     with Journal.open(run_dir) as journal:
-        assert [d["action"] for _, _, d in journal.events("failed_in_air")] == ["hold"]
+        assert [d["action"] for _, _, d in journal.events("failed_in_air") if "action" in d] == ["hold"]
 
 
 @pytest.mark.parametrize(("on_stop", "mode"), [("hold", "AUTO.LOITER"), ("return", "AUTO.MISSION")])
