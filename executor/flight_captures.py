@@ -169,10 +169,19 @@ class CaptureSteps(FlightState):
     def _on_capture(self, cap: Capture) -> None:
         index = cap.fields.get("image_index")
         index = int(index) if isinstance(index, int | float) else None
+        if index is not None and index in self._gaps.seen:
+            # The same image twice (seen live while the executor started, then sent again when
+            # asked for by index): it was accounted for the first time.
+            self.journal.record_event("capture_repeated", {"index": index})
+            return
         self._note_capture_index(index)
         if index is not None:
             self._to_request += self._gaps.saw(index)
         self._stall.progress(cap.t)
+        if index is not None and index in self._recovering:
+            # A record sent again comes with today's telemetry, not that of its shutter: the
+            # vehicle heading of now is nobody's (only the camera's own q says where it looked).
+            cap = dataclasses.replace(cap, snapshot=dataclasses.replace(cap.snapshot, heading_deg=math.nan))
         slot = self._photo_for(cap, index)
         if slot is None:
             self.journal.record_event("capture_unmatched", {"index": index, "fields": cap.fields})

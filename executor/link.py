@@ -201,6 +201,7 @@ class Link:
         # Captures and reached items in ONE queue: their order is what maps a photo to its pose.
         self.events: asyncio.Queue[Capture | Reached] = asyncio.Queue()
         self.stale_reached = -1
+        self._capture_component: int | None = None  # the component that sent a capture asked for
         # The last STATUSTEXT saying a command or mode switch was refused (PX4 acks some first).
         self.last_rejection: tuple[float, str] = (0.0, "")
         self.status_texts: asyncio.Queue[str] = asyncio.Queue(maxsize=200)
@@ -555,12 +556,16 @@ class Link:
         """Ask for CAMERA_IMAGE_CAPTURED of one image index again (MAV_CMD_REQUEST_MESSAGE, param2 =
         index): the autopilot's camera first, then a MAVLink camera. True if one accepted; the
         message itself arrives on :attr:`events` like a live capture."""
-        for component in (1, 100):
+        # Once a component has sent a record, it is the camera: its refusal means "no such image"
+        # (asking the other one would only wait out its time-out while the vehicle flies on).
+        components = (self._capture_component,) if self._capture_component is not None else (1, 100)
+        for component in components:
             try:
                 answer = await self.send_command_long(
                     512, [263.0, float(index)], target_component=component, timeout_s=3.0
                 )
                 if answer == 0:
+                    self._capture_component = component
                     return True
             except FlightError:
                 continue

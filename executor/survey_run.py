@@ -293,11 +293,16 @@ class SurveyRunner:
             or battery >= flight_battery_need(flight, self.survey)
         )
 
-    async def _fly(
-        self, link: Link, flight: Flight, *, attach: tuple[int, list[RawItem], Phase] | None = None
-    ) -> str:
-        raw = attach[1] if attach else self._raw(flight)
-        runner = FlightRunner(
+    def _make_runner(
+        self,
+        link: Link,
+        flight: Flight,
+        raw: list[RawItem],
+        *,
+        number: int | None = None,
+        attach_phase: Phase | None = None,
+    ) -> FlightRunner:
+        return FlightRunner(
             link=link,
             journal=self.journal,
             hub=self.hub,
@@ -305,9 +310,17 @@ class SurveyRunner:
             flight=flight,
             raw=raw,
             options=self.options,
-            number=attach[0] if attach else None,
-            attach_phase=attach[2] if attach else None,
+            number=number,
+            attach_phase=attach_phase,
             flights_total=getattr(self, "_flights_total", None),
+        )
+
+    async def _fly(
+        self, link: Link, flight: Flight, *, attach: tuple[int, list[RawItem], Phase] | None = None
+    ) -> str:
+        raw = attach[1] if attach else self._raw(flight)
+        runner = self._make_runner(
+            link, flight, raw, number=attach[0] if attach else None, attach_phase=attach[2] if attach else None
         )
         self._status(runner.phase.value)
         self._runner = runner
@@ -380,6 +393,10 @@ class SurveyRunner:
         await asyncio.sleep(1.5)  # let armed/in-air/mode telemetry arrive
         snap = link.snapshot
         if not (snap.armed or snap.in_air):
+            if uploads:
+                last = [RawItem.model_validate(d) for d in uploads[-1]]
+                flight = Flight.model_validate_json(flight_json)
+                await self._make_runner(link, flight, last, number=number).recover_on_ground()
             self.journal.end_flight(number, "interrupted")
             self.journal.record_event("resume", {"flight": number, "vehicle": "on the ground"})
             return

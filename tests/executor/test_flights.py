@@ -343,8 +343,9 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
         (12, rng.uniform(0.0, 0.4), 0),
     ]
     kills = 0
-    # slower than the other tests, so that a restarted executor (about 2 s) finds the vehicle flying
-    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=5)) as sim:
+    # slower than the other tests, so that a restarted executor (2-6 s on a loaded machine: start-up,
+    # connect, 1.5 s of telemetry) finds the vehicle still flying
+    with simulator_for(survey, speed=5.0, **realistic(NOISE_M, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
         for captures, extra, while_down in kill_after:
             process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

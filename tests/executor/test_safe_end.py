@@ -74,8 +74,8 @@ async def test_an_exception_in_the_air_flies_the_vehicle_home_and_says_so(
         outcomes = [o for _, o in journal.flight_outcomes()]
     assert failed and failed[0]["action"] == "return" and "ZeroDivisionError" in failed[0]["error"]
     assert outcomes[0] == "failed"
-    # the run went on: the rest of the survey was flown in the next flight(s)
-    assert len(outcomes) >= 2 and summary.photos_geotagged > 2, outcomes
+    # the rest of the survey was flown in the next flight(s): nothing lost
+    assert summary.complete, outcomes
 
 
 @run_async
