@@ -671,8 +671,9 @@ def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path) -> No
     missions, runs = tmp_path / "missions", tmp_path / "runs"
     missions.mkdir()
     sock = runs / "control.sock"
-    # slow enough that the restarted daemon (a few seconds) finds the vehicle still flying
-    with simulator_for(survey, speed=4.0, **realistic(NOISE_M, seed=3)) as sim:
+    # slow enough that the restarted daemon finds the vehicle still flying: start-up, connect, the
+    # status polls and the 'start' took ~15 s here on a loaded 2-core machine (the flight ~14 s at 4x)
+    with simulator_for(survey, speed=2.0, **realistic(NOISE_M, seed=3)) as sim:
         serve = _start_serve(missions, runs, sim)
         try:
             _wait_idle(sock)
