@@ -174,7 +174,13 @@ class CaptureSteps(FlightState):
             # asked for by index): it was accounted for the first time.
             self.journal.record_event("capture_repeated", {"index": index})
             return
-        self._note_capture_index(index)
+        try:
+            self._account_capture(cap, index)
+        finally:
+            # Only once the capture is in the journal: killed before, it is asked for again.
+            self._note_capture_index(index)
+
+    def _account_capture(self, cap: Capture, index: int | None) -> None:
         if index is not None:
             self._to_request += self._gaps.saw(index)
         self._stall.progress(cap.t)

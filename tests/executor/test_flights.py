@@ -379,6 +379,40 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
     db.close()
 
 
+def test_kill9_then_the_vehicle_lands_unattended_and_resume_recovers_its_captures(tmp_path: Path) -> None:
+    """kill -9 mid-flight, the vehicle flies its mission on and lands with nobody listening: --resume
+    asks for the images taken meanwhile by index and ties them to their photos before planning the
+    rest, so nothing is flown again (the camera took exactly one image per photo)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=7)) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        deadline = time.monotonic() + 60
+        while len(truth_captures(sim)) < 2 and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        while (sim.state()["armed"] or not sim.state()["landed"]) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not sim.state()["armed"], "the vehicle should have landed unattended"
+        taken_while_down = len(truth_captures(sim))
+        done = subprocess.run(
+            fly_command(None, sim, run_dir, "--resume", str(run_dir)), capture_output=True, text=True, timeout=150
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
+        assert len(truth_captures(sim)) == taken_while_down == len(survey.photo_ids)  # none re-flown
+        with Journal.open(run_dir) as journal:
+            resumed = [d for _, _, d in journal.events("resume")]
+            asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
+            tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
+        assert resumed and resumed[0]["vehicle"] == "on the ground", resumed
+        assert len(asked) >= 4 and asked <= tagged, (asked, tagged)
+
+
 @run_async
 async def test_link_loss_10s_mid_flight(tmp_path: Path) -> None:
     """10 s without MAVLink in flight: logged, waited out, the survey completes."""
