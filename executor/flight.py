@@ -37,7 +37,7 @@ from executor.flight_watch import WatchSteps
 from executor.flight_captures import CaptureSteps
 from executor.flight_resume import ResumeSteps
 from executor.flight_handover import HandOverSteps
-from executor.flight_state import _AIRBORNE, FlightOptions, Inputs, Phase, select_phase
+from executor.flight_state import _AIRBORNE, RECOVER_WAIT_S, FlightOptions, Inputs, Phase, select_phase
 from executor.link import PxMode
 from missions.mavlink_items import RawItem
 from missions.errors import FlightError
@@ -86,6 +86,18 @@ class FlightRunner(UploadSteps, WatchSteps, CaptureSteps, ResumeSteps, HandOverS
             except Exception as exc:  # noqa: BLE001 - a bug must not leave the vehicle flying unwatched
                 await self._unexpected_error(exc)
         return self.outcome
+
+    async def recover_on_ground(self) -> None:
+        """After a kill with the vehicle landed meanwhile: the captures it took while no executor
+        listened are asked for by image index and tied to this flight's photos *before* the rest of
+        the survey is planned; else those photos would be flown again for nothing."""
+        await self._recover_captures()
+        deadline = time.monotonic() + RECOVER_WAIT_S + 1.0
+        while self._gaps.asked and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+            self._drain_events()
+            await self._account_for_gaps()
+        self._drain_events()
 
     async def _step(self) -> None:
         await self._tick()

@@ -122,14 +122,3 @@ class ResumeSteps(FlightState):
             self.journal.record_event("captures_requested", {"indices": [], "after": last})
 
 
-    async def recover_on_ground(self) -> None:
-        """After a kill with the vehicle landed meanwhile: the captures it took while no executor
-        listened are asked for by image index and tied to this flight's photos *before* the rest of
-        the survey is planned; else those photos would be flown again for nothing."""
-        await self._recover_captures()
-        deadline = time.monotonic() + RECOVER_WAIT_S + 1.0
-        while self._gaps.asked and time.monotonic() < deadline:
-            await asyncio.sleep(0.05)
-            self._drain_events()
-            await self._account_for_gaps()
-        self._drain_events()

@@ -319,9 +319,8 @@ class SurveyRunner:
         self, link: Link, flight: Flight, *, attach: tuple[int, list[RawItem], Phase] | None = None
     ) -> str:
         raw = attach[1] if attach else self._raw(flight)
-        runner = self._make_runner(
-            link, flight, raw, number=attach[0] if attach else None, attach_phase=attach[2] if attach else None
-        )
+        number, phase = (attach[0], attach[2]) if attach else (None, None)
+        runner = self._make_runner(link, flight, raw, number=number, attach_phase=phase)
         self._status(runner.phase.value)
         self._runner = runner
         try:

@@ -399,9 +399,8 @@ def test_kill9_then_the_vehicle_lands_unattended_and_resume_recovers_its_capture
             time.sleep(0.1)
         assert not sim.state()["armed"], "the vehicle should have landed unattended"
         taken_while_down = len(truth_captures(sim))
-        done = subprocess.run(
-            fly_command(None, sim, run_dir, "--resume", str(run_dir)), capture_output=True, text=True, timeout=150
-        )
+        resume = fly_command(None, sim, run_dir, "--resume", str(run_dir))
+        done = subprocess.run(resume, capture_output=True, text=True, timeout=150)
         assert done.returncode == 0, done.stderr[-2000:]
         assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
         assert len(truth_captures(sim)) == taken_while_down == len(survey.photo_ids)  # none re-flown
