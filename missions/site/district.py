@@ -105,6 +105,30 @@ def _building_ids(site: SiteFile, features: list[Feature], source: str) -> list[
     return [str(v) for v in values]
 
 
+def _target_polygon(site: SiteFile) -> shapely.Polygon:
+    """``targets.polygon`` as a shapely polygon (lon/lat), refused in one line when it is not simple."""
+    assert site.targets is not None and site.targets.polygon is not None
+    area = shapely.Polygon(site.targets.polygon)
+    if not area.is_valid:
+        raise SiteError(
+            f"polygon is not simple: {shapely.is_valid_reason(area)}",
+            source=site.source_path,
+            field="targets.polygon",
+        )
+    return area
+
+
+def _chosen_in_polygon(site: SiteFile, chosen: list[str], source: str) -> tuple[str, ...]:
+    """The buildings a polygon selected; one that selects none is refused (GeoJSON and CityJSON tiles)."""
+    if not chosen:
+        raise SiteError(
+            f"selects no building of {source} (no footprint centre lies inside it)",
+            source=site.source_path,
+            field="targets.polygon",
+        )
+    return tuple(chosen)
+
+
 def _select_targets(
     site: SiteFile, features: list[Feature], ids: list[str], groups: dict[str, list[int]], source: str
 ) -> tuple[str, ...]:
@@ -113,13 +137,7 @@ def _select_targets(
     if targets is None or targets.radius_m is not None:
         return tuple(groups)  # a radius is measured in the local frame (``_within_radius``)
     if targets.polygon is not None:
-        area = shapely.Polygon(targets.polygon)
-        if not area.is_valid:
-            raise SiteError(
-                f"polygon is not simple: {shapely.is_valid_reason(area)}",
-                source=site.source_path,
-                field="targets.polygon",
-            )
+        area = _target_polygon(site)
         chosen = []
         for building_id, indices in groups.items():
             shape = shapely.union_all(
@@ -127,13 +145,7 @@ def _select_targets(
             )
             if area.contains(shape.centroid):
                 chosen.append(building_id)
-        if not chosen:
-            raise SiteError(
-                f"selects no building of {source} (no footprint centre lies inside it)",
-                source=site.source_path,
-                field="targets.polygon",
-            )
-        return tuple(chosen)
+        return _chosen_in_polygon(site, chosen, source)
     assert targets.in_ is not None
     prop = targets.property or site.building_id_property or DEFAULT_BUILDING_ID_PROPERTY
     wanted = [str(v) for v in targets.in_]
@@ -247,26 +259,14 @@ def _city_targets(
         wanted = {str(v) for v in targets.in_}
         return tuple(i for i in ids if i in wanted)
     assert targets.polygon is not None
-    area = shapely.Polygon(targets.polygon)
-    if not area.is_valid:
-        raise SiteError(
-            f"polygon is not simple: {shapely.is_valid_reason(area)}",
-            source=site.source_path,
-            field="targets.polygon",
-        )
+    area = _target_polygon(site)
     chosen = []
     for b in buildings:
         centre = b.footprint.centroid
         lat, lon = frame.to_wgs84(centre.x, centre.y)
         if area.contains(shapely.Point(float(lon), float(lat))):
             chosen.append(b.id)
-    if not chosen:
-        raise SiteError(
-            f"selects no building of {source} (no footprint centre lies inside it)",
-            source=site.source_path,
-            field="targets.polygon",
-        )
-    return tuple(chosen)
+    return _chosen_in_polygon(site, chosen, source)
 
 
 def _tile(
