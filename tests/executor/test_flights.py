@@ -117,7 +117,12 @@ def realistic(noise_m: float, seed: int = 1) -> dict[str, Any]:
     return {"gps_noise_m": noise_m, "wind": f"{WIND[0]},{WIND[1]}", "seed": seed}
 
 
-@pytest.mark.parametrize("noise_m", [0.0, NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+@pytest.fixture(params=[0.0, NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+def noise_m(request: pytest.FixtureRequest) -> float:
+    """Every flight test runs in ideal conditions and in 2 m GNSS drift with 5 m/s wind and gusts."""
+    return float(request.param)
+
+
 def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
     """The whole survey over several batteries with automatic swaps; geo.txt for ODM; in ideal and
     in realistic conditions every planned photo is taken exactly once, at its pose and view."""
@@ -147,7 +152,7 @@ def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
     assert (run_dir / "geotags.csv").read_text().count("\n") == len(tags) + 1
 
 
-def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path) -> None:
+def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path, noise_m: float) -> None:
     """PX4 run 3: after 'Mission finished, landed' PX4 stays in MISSION mode, disarmed, and its armed
     flag shows only with a later heartbeat than the arm ack. A stale MISSION heartbeat once made
     'flight 2 started' and 'flight 2 landed (completed)' fall in the same second, and the run ended
@@ -157,12 +162,12 @@ def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     lagging = {"armed_lag_s": 1.0, "upload_window_s": 0, "params": {"COM_DISARM_PRFLT": 200}}
-    with simulator_for(survey, **lagging) as sim:
+    with simulator_for(survey, **lagging, **realistic(noise_m)) as sim:
         done = subprocess.run(
             fly_command(survey_file, sim, run_dir), capture_output=True, text=True, timeout=150
         )
         assert done.returncode == 0, done.stderr[-2000:]
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         truth = sim.truth()
         state = sim.state()
     with Journal.open(run_dir) as journal:
@@ -220,12 +225,12 @@ async def test_a_stalled_mission_is_detected_and_the_vehicle_flown_home(tmp_path
 
 
 @run_async
-async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
+async def test_low_battery_return_and_resume(tmp_path: Path, noise_m: float) -> None:
     """The battery falls mid-flight: pause, safe way home, land, swap, re-split, nothing lost or doubled."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    with simulator_for(survey) as sim:
+    with simulator_for(survey, **realistic(noise_m)) as sim:
 
         async def drop_battery() -> None:
             while (
@@ -240,7 +245,7 @@ async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
         )
         await dropper
         assert summary.complete
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             outcomes = [o for _, o in journal.flight_outcomes()]
             assert outcomes[0] == "low_battery" and outcomes[-1] == "completed"
@@ -250,8 +255,10 @@ async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
             refused = [d for _, _, d in journal.events("capture_duplicate")]
             unmatched = [d for _, _, d in journal.events("capture_unmatched")]
         # No picture taken on the way home: every capture of the simulator has its geotag, or is
-        # one the executor refused and retook (a shot caught mid-pause, off its planned view).
-        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken, (
+        # one the executor refused and retook (a shot caught mid-pause, off its planned view), or a
+        # second shot of a pose it marked as such (the shutter at the pose racing PX4's hold end).
+        extra = retaken + len(refused)
+        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + extra, (
             refused,
             unmatched,
             [(c["index"], c["source"]) for c in truth_captures(sim)],
@@ -272,19 +279,19 @@ def _survey_with_a_full_flight(min_fill: float = 0.97) -> Survey:
 
 
 @run_async
-async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_path: Path) -> None:
+async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_path: Path, noise_m: float) -> None:
     """The splitter fills flights up to flight_time x (1 - reserve): at take-off the battery is
     exactly 'rest plus reserve'. Such flights must be flown whole, not turned home at once and
     re-flown for ever (the in-flight check may spend part of the reserve on estimate error)."""
     survey = _survey_with_a_full_flight()
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    with simulator_for(survey) as sim:
+    with simulator_for(survey, **realistic(noise_m)) as sim:
         summary = await run_survey(
             survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
         )
         assert summary.complete
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
     with Journal.open(run_dir) as journal:
         outcomes = [o for _, o in journal.flight_outcomes()]
         assert outcomes and set(outcomes) == {"completed"}, outcomes
@@ -336,8 +343,9 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
         (12, rng.uniform(0.0, 0.4), 0),
     ]
     kills = 0
-    # slower than the other tests, so that a restarted executor (about 2 s) finds the vehicle flying
-    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=5)) as sim:
+    # slower than the other tests, so that a restarted executor (2-6 s on a loaded machine: start-up,
+    # connect, 1.5 s of telemetry) finds the vehicle still flying
+    with simulator_for(survey, speed=5.0, **realistic(NOISE_M, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
         for captures, extra, while_down in kill_after:
             process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -369,6 +377,39 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
     db = sqlite3.connect(run_dir / "journal.sqlite")
     assert db.execute("SELECT COUNT(*), COUNT(DISTINCT photo_id) FROM geotags").fetchone() == (16, 16)
     db.close()
+
+
+def test_kill9_then_the_vehicle_lands_unattended_and_resume_recovers_its_captures(tmp_path: Path) -> None:
+    """kill -9 mid-flight, the vehicle flies its mission on and lands with nobody listening: --resume
+    asks for the images taken meanwhile by index and ties them to their photos before planning the
+    rest, so nothing is flown again (the camera took exactly one image per photo)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=7)) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        deadline = time.monotonic() + 60
+        while len(truth_captures(sim)) < 2 and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        while (sim.state()["armed"] or not sim.state()["landed"]) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not sim.state()["armed"], "the vehicle should have landed unattended"
+        taken_while_down = len(truth_captures(sim))
+        resume = fly_command(None, sim, run_dir, "--resume", str(run_dir))
+        done = subprocess.run(resume, capture_output=True, text=True, timeout=150)
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
+        assert len(truth_captures(sim)) == taken_while_down == len(survey.photo_ids)  # none re-flown
+        with Journal.open(run_dir) as journal:
+            resumed = [d for _, _, d in journal.events("resume")]
+            asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
+            tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
+        assert resumed and resumed[0]["vehicle"] == "on the ground", resumed
+        assert len(asked) >= 4 and asked <= tagged, (asked, tagged)
 
 
 @run_async
@@ -477,7 +518,7 @@ async def _mqtt_events(op: aiomqtt.Client, seen: list[dict[str, Any]]) -> None:
 
 
 @run_async
-async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, broker: Broker) -> None:
+async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, broker: Broker, noise_m: float) -> None:
     """Without --auto-continue the swap waits for an authorised 'continue'; pause/resume mid-flight."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
     survey_file = write_survey(tmp_path, survey)
@@ -486,7 +527,7 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
     seen: list[dict[str, Any]] = []
     # The pack outlasts the survey's conservative 200 s: the flights are planned to the budget, and
     # a pause of a second (20 s simulated) would otherwise rightly send the vehicle home.
-    with simulator_for(survey, battery_s=500.0) as sim:
+    with simulator_for(survey, battery_s=500.0, **realistic(noise_m)) as sim:
         async with aiomqtt.Client("127.0.0.1", broker.port, username="op", password="s3cret") as op:
             await op.subscribe(f"{root}/#", qos=1)
             listener = asyncio.create_task(_mqtt_events(op, seen))
@@ -542,7 +583,7 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
             summary = await asyncio.wait_for(flying, 120)
             listener.cancel()
         assert summary.complete and summary.flights >= 2
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
     status = [m for m in seen if m["topic"].endswith("/status")]
     assert status[0]["state"] == "online" and status[-1]["state"] == "offline"
     assert any(m["topic"].endswith("/telemetry") and m["armed"] for m in seen)
@@ -593,7 +634,7 @@ def test_options_are_checked() -> None:
 
 # -- the local control socket and the daemon ---------------------------------------------------
 @run_async
-async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_path: Path) -> None:
+async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_path: Path, noise_m: float) -> None:
     """'archcapture control abort': the safe way home, land, the run stops; --resume completes it."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
@@ -601,7 +642,7 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
     sock = tmp_path / "ctl.sock"
     # 8x: the abort goes through a fresh 'archcapture control' process (a second or two to start
     # on a loaded machine), which at 20x would be most of the flight
-    with simulator_for(survey, speed=8.0) as sim:
+    with simulator_for(survey, speed=8.0, **realistic(noise_m)) as sim:
         flying = asyncio.create_task(
             run_survey(
                 survey_file,
@@ -623,13 +664,14 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
             assert [o for _, o in journal.flight_outcomes()] == ["aborted"]
             assert any(d["what"].startswith("safe way home") for _, _, d in journal.events("uploaded"))
         landed = [r for r in sim.truth() if r["event"] == "landed"][-1]
-        assert abs(landed["lat"] - survey.takeoff.latitude_deg) < 2e-5  # home, not where it was
+        home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg)
+        assert distance_m(landed["lat"], landed["lon"], *home) < 2.0 + 2 * noise_m  # home (truth: plus the drift)
         assert not sock.exists()
         again = await run_survey(
             survey_file, sim.connection_url, run_dir, resume=True, console=False, auto_continue=True
         )
         assert again.complete
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
 
 
 def _start_serve(missions: Path, runs: Path, sim: RunningSimulator) -> subprocess.Popen[str]:
@@ -662,8 +704,9 @@ def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path) -> No
     missions, runs = tmp_path / "missions", tmp_path / "runs"
     missions.mkdir()
     sock = runs / "control.sock"
-    # slow enough that the restarted daemon (a few seconds) finds the vehicle still flying
-    with simulator_for(survey, speed=4.0, **realistic(NOISE_M, seed=3)) as sim:
+    # slow enough that the restarted daemon finds the vehicle still flying: start-up, connect, the
+    # status polls and the 'start' took ~15 s here on a loaded 2-core machine (the flight ~14 s at 4x)
+    with simulator_for(survey, speed=2.0, **realistic(NOISE_M, seed=3)) as sim:
         serve = _start_serve(missions, runs, sim)
         try:
             _wait_idle(sock)

@@ -317,6 +317,8 @@ def test_docstring_examples_run() -> None:
         "attribution",
         "control",
         "flight",
+        "flight_state",
+        "precision",
         "geotags",
         "journal",
         "link",
@@ -330,7 +332,7 @@ def test_docstring_examples_run() -> None:
         module = importlib.import_module(f"executor.{name}")
         result = doctest.testmod(module)
         assert result.failed == 0, name
-        if name in ("abort", "attribution", "flight", "link", "geotags", "mavsdk_log", "watchdog"):
+        if name in ("abort", "attribution", "flight_state", "precision", "link", "geotags", "mavsdk_log", "watchdog"):
             assert result.attempted > 0, name
 
 
@@ -464,7 +466,7 @@ def _nadir_quaternion(heading_deg: float) -> list[float]:
 def test_nadir_capture_heading_comes_from_the_quaternion_not_lagging_telemetry(true_heading: float) -> None:
     """Roof photos: Euler yaw is degenerate at -90 deg pitch, and the telemetry heading lags a
     lawnmower turn; the image-top heading of q is exact (a 24 deg lag retook a roof photo for ever)."""
-    from executor.flight import _camera_attitude
+    from executor.flight_captures import _camera_attitude
     from executor.link import Snapshot
 
     lagging = Snapshot(heading_deg=(true_heading - 24.0) % 360.0)
