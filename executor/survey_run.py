@@ -33,6 +33,7 @@ from executor.precision import with_pose_wait
 from executor.preflight import flight_battery_need
 from executor.upload import items_match, to_mavsdk
 from missions.errors import ArchcaptureError, FlightError, SurveyFileError
+from missions.io import save_survey
 from missions.mavlink_items import RawItem, flight_items
 from missions.model import Flight, Survey
 
@@ -144,7 +145,9 @@ class SurveyRunner:
             self.journal = Journal.create(
                 run_dir, survey_json=survey.model_dump_json(), survey_name=survey.name
             )
-            (run_dir / "survey.json").write_text(survey.model_dump_json(indent=1), encoding="utf-8")
+            # missions' writer: the site file stays relative to the run's folder, so a run moved or
+            # read from another directory still finds its site.
+            save_survey(survey, run_dir / "survey.json")
             if survey_path is not None and survey_path.parent.joinpath("plans").is_dir():
                 shutil.copytree(survey_path.parent / "plans", run_dir / "plans", dirs_exist_ok=True)
         self.hub.listen(self._journal_listener)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import sqlite3
 from pathlib import Path
@@ -473,3 +474,30 @@ def test_nadir_capture_heading_comes_from_the_quaternion_not_lagging_telemetry(t
     _, pitch, yaw = _camera_attitude(_nadir_quaternion(true_heading), lagging, 0.0)
     assert pitch == pytest.approx(-90.0, abs=0.01)
     assert abs((yaw - true_heading + 180.0) % 360.0 - 180.0) < 0.01
+
+
+def test_run_survey_json_keeps_the_site_file_relative(tmp_path: Path) -> None:
+    """A run's survey.json names its site relative to the run folder (missions' writer), not absolute.
+
+    Moving the runs and the site together (another machine, an archive) must keep the site found.
+    """
+    from executor.survey_run import SurveyRunner
+    from missions.io import load_survey, save_survey
+
+    site = tmp_path / "sites" / "box" / "site.yaml"
+    site.parent.mkdir(parents=True)
+    site.write_text("name: box\n", encoding="utf-8")
+    planned = make_survey().model_copy(update={"site_file": str(site)})
+    survey_path = save_survey(planned, tmp_path / "out" / "survey.json")
+    survey = load_survey(survey_path)
+    run_dir = tmp_path / "runs" / "r1"
+    run_dir.mkdir(parents=True)
+    runner = SurveyRunner(survey=survey, run_dir=run_dir, hub=Hub(), survey_path=survey_path)
+    runner.close()
+    written = (run_dir / "survey.json").read_text(encoding="utf-8")
+    assert json.loads(written)["site_file"] == "../../sites/box/site.yaml"
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    (tmp_path / "runs").rename(moved / "runs")
+    (tmp_path / "sites").rename(moved / "sites")
+    assert load_survey(moved / "runs" / "r1" / "survey.json").site_path() == moved / "sites" / "box" / "site.yaml"
