@@ -171,6 +171,7 @@ def fly_precision(survey: Survey, tmp: Path, *, speed: float, kill_after: int | 
         truth = [r for r in sim.truth() if r["event"] == "capture"]
     with Journal.open(run_dir) as journal:
         tags = journal.geotags()
+        shutters = [d for _, _, d in journal.events("shutter")]
     planned = {it.id: it for m in survey.missions for it in m.photos}
     frame = LocalFrame(survey.origin.latitude_deg, survey.origin.longitude_deg, survey.origin.altitude_amsl_m)
     out: dict[str, list[float]] = {k: [] for k in ("h", "v", "d3", "yaw", "pitch", "true_d3")}
@@ -191,6 +192,9 @@ def fly_precision(survey: Survey, tmp: Path, *, speed: float, kill_after: int | 
             dz = shot["alt_amsl"] - (survey.takeoff.altitude_amsl_m + pose.relative_altitude_m)
             out["true_d3"].append(float(np.sqrt((x - px) ** 2 + (y - py) ** 2 + dz**2)))
     out["photos"] = [float(len(tags)), float(len(planned)), float(len({t.photo_id for t in tags}))]
+    # why each shutter fired: at the pose, or the wait for it ran out ("hold over")
+    out["at_pose"] = [float(sum(d["why"] == "pose" for d in shutters)), float(len(shutters))]
+    out["waited_s"] = [float(d.get("waited_s", 0.0)) for d in shutters if d["why"] == "pose"]
     return out
 
 
@@ -215,6 +219,10 @@ def bench_precision(survey: Survey, speed: float) -> None:
         print(_line("heading error", r["yaw"], "deg"))
         print(_line("gimbal pitch error", r["pitch"], "deg"))
         print(_line("true position vs plan, 3-D (drift)", r["true_d3"], "m"))
+        pose, fired = (int(x) for x in r["at_pose"])
+        if fired:
+            print(f"  shutter at the pose {pose} of {fired} (others: the wait ran out); "
+                  f"wait for the pose median {np.median(r['waited_s'] or [0.0]):.1f} s, max {max(r['waited_s'] or [0.0]):.1f} s")
     _plot(runs)
 
 
@@ -248,7 +256,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--precision", action="store_true", help="only the pose-precision runs")
     parser.add_argument("--survey", type=Path, help="survey.json to fly (default: the 116-photo box)")
-    parser.add_argument("--speed", type=float, default=5.0, help="simulator speed (the executor reacts in wall time)")
+    parser.add_argument(
+        "--speed", type=float, default=1.0,
+        help="simulator speed; 1 = real time, as on a vehicle (faster, the executor's wall-clock latency "
+        "is that many times longer in the vehicle's time)",
+    )  # fmt: skip
     parser.add_argument("--baseline", action="store_true", help="without --precise-capture (PX4's hold, then the shot)")
     args = parser.parse_args()
     if args.baseline:

@@ -205,6 +205,9 @@ class CaptureSteps(FlightState):
             self.journal.record_event("capture_refused", {"photo_id": photo_id, "index": index, "why": problem})
             self._miss(photo_id, problem)
             return
+        boot_ms = cap.fields.get("time_boot_ms")
+        if isinstance(boot_ms, int | float):
+            self._gate.lag.captured(photo_id, float(boot_ms) / 1000.0)
         if self.journal.record_geotag(tag):
             self.captured_this_flight += 1
             self.hub.report("geotag", tag)

@@ -176,8 +176,19 @@ class WatchSteps(FlightState):
         )
         if due is None:
             return
-        slot, why = due
-        self.journal.record_event("shutter", {"photo_id": slot.photo_id, "why": why})
+        slot = due.slot
+        self.journal.record_event(
+            "shutter",
+            {
+                "photo_id": slot.photo_id,
+                "why": due.why,
+                "horizontal_m": round(due.error.horizontal_m, 3),
+                "vertical_m": round(due.error.vertical_m, 3),
+                "waited_s": round(due.waited_s, 2),
+                "ahead_s": round(due.ahead_s, 3),
+                "refused": due.refused,
+            },
+        )
         # Its capture is awaited now (before PX4's MISSION_ITEM_REACHED for it, which may lag):
         # the attribution takes it for this photo, and a capture that never comes is a miss.
         self._track.watches.setdefault(
@@ -186,6 +197,7 @@ class WatchSteps(FlightState):
         # MAV_CMD_DO_SET_MISSION_CURRENT, sent exactly once (a re-sent one would shoot again, wherever
         # the vehicle is by then; MAVSDK's MISSION_SET_CURRENT waits for a MISSION_CURRENT naming the
         # capture item, which never comes: PX4 is past it at once). Lost: PX4 shoots when its hold ends.
+        self._gate.lag.shot_sent(slot.photo_id, self.link.vehicle_time_s())
         try:
             await self.link.send_command_once(SET_MISSION_CURRENT, [float(slot.capture_seq)])
         except FlightError as exc:

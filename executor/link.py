@@ -110,6 +110,8 @@ class Snapshot:
     heading_deg: float = math.nan
     ground_speed_m_s: float = math.nan  # horizontal
     climb_rate_m_s: float = math.nan
+    north_m_s: float = math.nan  # the estimate's velocity (predicting where the shutter will find it)
+    east_m_s: float = math.nan
     position_t: float = 0.0  # when the last global position arrived (monotonic)
     # The vehicle's clock (time_boot_ms of its gimbal status): waits the vehicle must keep to (a
     # photo's hold) are measured in its time, which a fast-time simulator runs faster than ours.
@@ -406,6 +408,8 @@ class Link:
         self._update(
             ground_speed_m_s=math.hypot(float(v.north_m_s), float(v.east_m_s)),
             climb_rate_m_s=-float(v.down_m_s),
+            north_m_s=float(v.north_m_s),
+            east_m_s=float(v.east_m_s),
         )
 
     def _on_heading(self, h: Any) -> None:

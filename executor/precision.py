@@ -20,25 +20,26 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
   accepted it (the heading has to be right before the hold starts).
 
 >>> tol = PoseTolerance()
->>> tol.after(0.0).horizontal_m, round(tol.after(60.0).horizontal_m, 3)  # widens with the wait, bounded
-(0.15, 0.375)
+>>> [round(tol.position_after(t), 2) for t in (0.0, 6.0, 9.0, 60.0)]  # widens with the wait, bounded
+[0.15, 0.3, 0.45, 0.6]
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from executor.attribution import PhotoSlot, photo_slots
 from executor.geotags import angle_diff_deg
 from executor.link import Snapshot
-from missions.geodesy import distance_m
+from missions.geodesy import GEOD
 from missions.mavlink_items import RawItem
 from missions.model import ItemKind, Survey
 
-__all__ = ["CaptureGate", "PoseTolerance", "planned_holds", "wire_holds", "with_pose_wait"]
+__all__ = ["CaptureGate", "PoseTolerance", "Shot", "ShutterLag", "planned_holds", "wire_holds", "with_pose_wait"]
 
 ARRIVED_M = 2.0  # the wait for the pose starts inside PX4's acceptance radius (NAV_ACC_RAD)
 
@@ -86,27 +87,38 @@ def with_pose_wait(survey: Survey, options: object) -> Survey:
 
 @dataclass(frozen=True)
 class PoseTolerance:
-    """How close to the planned pose the vehicle must be (its own estimate) for the shutter."""
+    """How close to the planned pose the vehicle must be (its own estimate, 3-D) for the shutter.
 
-    horizontal_m: float = 0.15
-    vertical_m: float = 0.15
+    Gusts push a holding vehicle about by decimetres for seconds at a time (and a steady wind keeps
+    it off downwind until PX4's integrator has caught up), so a tight tolerance alone would wait for
+    ever and a wide one shoots at once wherever the vehicle is. The 3-D tolerance therefore starts
+    tight and widens with the wait: ``position_m`` to ``settled_m`` by ``settle_s``, then on to
+    ``widest_m`` by ``max_wait_s`` (vehicle seconds since the vehicle came inside the acceptance
+    radius); after ``max_wait_s`` the shot is taken wherever the vehicle is ("hold over").
+    """
+
+    position_m: float = 0.15
+    settled_m: float = 0.3
+    settle_s: float = 6.0
+    widest_m: float = 0.6
+    max_wait_s: float = 12.0
     heading_deg: float = 2.0
     speed_m_s: float = 0.8  # slower than this (PX4 holds with gusts pushing it about)
     fresh_s: float = 0.5  # a position older than this (wall) is not judged
-    # Gusts push a holding vehicle about by decimetres: the position tolerance widens with the wait,
-    # up to ``widen`` times by ``widen_after_s`` (wall), so a good moment is taken while it lasts and
-    # the shot never falls to the end of the hold, whatever the vehicle is doing then.
-    widen: float = 2.5
-    widen_after_s: float = 2.0  # vehicle seconds
     unattended_hold_s: float = 15.0  # the hold on the wire: PX4 shoots by itself after it
-    # Added to every photo's hold: the longest wait for the pose (PX4 shoots when the hold ends).
-    # Flights are split and timed with it, so a wait never costs battery the plan did not count.
-    expected_wait_s: float = 4.0
+    shutter_lag_s: float = 0.1  # first guess of decision-to-shutter (vehicle s), then learned (ShutterLag)
+    # Added to every photo's planned hold for the splitter and the in-flight time model: the mean
+    # wait for the pose measured in the simulator with gusts (the longest is ``max_wait_s``; the
+    # in-flight time model turns home early if waits run long).
+    expected_wait_s: float = 5.0
 
-    def after(self, waited_s: float) -> PoseTolerance:
-        """The tolerance after waiting ``waited_s`` at the pose."""
-        k = 1.0 + (self.widen - 1.0) * min(1.0, max(0.0, waited_s) / self.widen_after_s)
-        return dataclasses.replace(self, horizontal_m=self.horizontal_m * k, vertical_m=self.vertical_m * k)
+    def position_after(self, waited_s: float) -> float:
+        """The 3-D position tolerance after waiting ``waited_s`` at the pose."""
+        t = max(0.0, waited_s)
+        if t <= self.settle_s:
+            return self.position_m + (self.settled_m - self.position_m) * t / self.settle_s
+        span = max(1e-9, self.max_wait_s - self.settle_s)
+        return self.settled_m + (self.widest_m - self.settled_m) * min(1.0, (t - self.settle_s) / span)
 
 
 @dataclass(frozen=True)
@@ -117,22 +129,76 @@ class PoseError:
     vertical_m: float
     heading_deg: float | None
 
-    def within(self, tol: PoseTolerance) -> bool:
-        heading_ok = self.heading_deg is None or abs(self.heading_deg) <= tol.heading_deg
-        return self.horizontal_m <= tol.horizontal_m and abs(self.vertical_m) <= tol.vertical_m and heading_ok
+    @property
+    def distance_m(self) -> float:
+        """The 3-D distance (what the photo's footprint and overlap depend on)."""
+        return math.hypot(self.horizontal_m, self.vertical_m)
 
 
-def pose_error(snap: Snapshot, slot: PhotoSlot, planned_heading: float | None) -> PoseError:
-    """Where the vehicle is against ``slot`` (heights relative to home: the home is the plan's
-    take-off altitude, :mod:`executor.altitude`)."""
-    horizontal = distance_m(snap.latitude_deg, snap.longitude_deg, slot.latitude_deg, slot.longitude_deg)
-    vertical = snap.relative_altitude_m - slot.relative_altitude_m
+def pose_error(snap: Snapshot, slot: PhotoSlot, planned_heading: float | None, ahead_s: float = 0.0) -> PoseError:
+    """Where the vehicle will be against ``slot`` ``ahead_s`` vehicle seconds after ``snap`` (its
+    estimate moved on by its own velocity; heights relative to home, which is the plan's take-off
+    altitude, :mod:`executor.altitude`).
+
+    Why ahead: the shutter fires a telemetry age plus a command's way after the sample was taken;
+    gusts move a holding vehicle at decimetres a second, so judging the sample itself shoots where
+    the vehicle was, not where it is (at 3x fast time that was 0.3-0.4 m).
+    """
+    azimuth, _, distance = GEOD.inv(snap.longitude_deg, snap.latitude_deg, slot.longitude_deg, slot.latitude_deg)
+    north = distance * math.cos(math.radians(azimuth))
+    east = distance * math.sin(math.radians(azimuth))
+    if ahead_s > 0.0 and math.isfinite(snap.north_m_s) and math.isfinite(snap.east_m_s):
+        north -= snap.north_m_s * ahead_s
+        east -= snap.east_m_s * ahead_s
+    climb = snap.climb_rate_m_s * ahead_s if ahead_s > 0.0 and math.isfinite(snap.climb_rate_m_s) else 0.0
+    vertical = snap.relative_altitude_m + climb - slot.relative_altitude_m
     heading = (
         angle_diff_deg(snap.heading_deg, planned_heading)
         if planned_heading is not None and math.isfinite(snap.heading_deg)
         else None
     )
-    return PoseError(horizontal, vertical, heading)
+    return PoseError(math.hypot(north, east), vertical, heading)
+
+
+@dataclass(frozen=True)
+class Shot:
+    """The gate's decision: shoot ``slot`` now, why, the error judged (at the predicted shutter time
+    for "pose"), after how long at the pose and how far ahead it looked (vehicle seconds)."""
+
+    slot: PhotoSlot
+    why: str
+    error: PoseError
+    waited_s: float
+    ahead_s: float
+    refused: dict[str, int] = dataclasses.field(default_factory=dict)  # ticks refused, by reason
+
+
+@dataclass
+class ShutterLag:
+    """The vehicle seconds from the executor's decision to the shutter, learned from the captures.
+
+    Measured per shot as the capture's ``time_boot_ms`` minus the vehicle's clock when the command
+    went out (the link's delay and the autopilot's reaction, in the vehicle's time, so a fast-time
+    simulator and a loaded machine are both measured as they are); a running mean of the last shots.
+    """
+
+    seconds: float
+    weight: float = 0.3  # of a new measurement
+    sent: dict[str, float] = dataclasses.field(default_factory=dict)  # photo id -> vehicle s at send
+
+    def shot_sent(self, photo_id: str, vehicle_s: float) -> None:
+        """The shutter command for ``photo_id`` went out at vehicle time ``vehicle_s``."""
+        if math.isfinite(vehicle_s):
+            self.sent[photo_id] = vehicle_s
+
+    def captured(self, photo_id: str, capture_boot_s: float) -> None:
+        """The capture of ``photo_id`` came with the vehicle's ``time_boot_ms`` (seconds)."""
+        sent = self.sent.pop(photo_id, None)
+        if sent is None or not math.isfinite(capture_boot_s):
+            return
+        lag = capture_boot_s - sent
+        if 0.0 <= lag <= 3.0:  # a capture PX4 took by itself (the hold ended) says nothing of the lag
+            self.seconds += self.weight * (lag - self.seconds)
 
 
 class CaptureGate:
@@ -142,11 +208,14 @@ class CaptureGate:
         self.tolerance = tolerance
         self.fired: set[int] = set()  # waypoint seqs whose capture was triggered (this upload)
         self.waits: dict[int, float] = {}  # waypoint seq -> when the hold was first seen
+        self.refused: dict[int, Counter[str]] = {}  # waypoint seq -> ticks refused, by reason
+        self.lag = ShutterLag(tolerance.shutter_lag_s)  # kept over uploads: the link stays the same
 
     def reset(self) -> None:
         """A new upload: new sequence numbers."""
         self.fired.clear()
         self.waits.clear()
+        self.refused.clear()
 
     def due(
         self,
@@ -157,32 +226,51 @@ class CaptureGate:
         now_s: float,
         vehicle_s: float,
         hold_s: dict[int, float],
-    ) -> tuple[PhotoSlot, str] | None:
-        """The photo to shoot now and why ("pose" or "hold over"), or None.
+    ) -> Shot | None:
+        """The photo to shoot now, why ("pose" or "hold over") and the error judged, or None.
 
         Only while MISSION_CURRENT is that photo's waypoint; the wait starts once the vehicle is
         inside the acceptance radius and lasts the planned hold (vehicle seconds ``vehicle_s``);
         inside it, only with a fresh position (``now_s``: executor clock), the vehicle slow and
-        inside the (widening) tolerance.
+        where it will be at the shutter (the sample's age plus the learned shutter lag, ahead on
+        its velocity) inside the (widening) tolerance.
         """
         slot = next((s for s in slots if s.waypoint_seq == snap.mission_current), None)
         if slot is None or slot.waypoint_seq in self.fired or not snap.has_position:
             return None
-        error = pose_error(snap, slot, planned_heading.get(slot.waypoint_seq))
-        if slot.waypoint_seq not in self.waits and error.horizontal_m > ARRIVED_M:
+        heading = planned_heading.get(slot.waypoint_seq)
+        if slot.waypoint_seq not in self.waits and pose_error(snap, slot, heading).horizontal_m > ARRIVED_M:
             return None  # still on the way
         waited = vehicle_s - self.waits.setdefault(slot.waypoint_seq, vehicle_s)
-        if waited >= hold_s.get(slot.waypoint_seq, 0.0):
+        tol = self.tolerance
+        # hold_s is the planned hold plus the budgeted wait; the wait may run on to max_wait_s
+        limit = hold_s.get(slot.waypoint_seq, 0.0) - tol.expected_wait_s + tol.max_wait_s
+        limit = min(limit, tol.unattended_hold_s - 1.0)  # before PX4 ends the wire's hold by itself
+        if waited >= limit:
             self.fired.add(slot.waypoint_seq)
-            return slot, "hold over"
-        tol = self.tolerance.after(waited)
-        if now_s - snap.position_t > tol.fresh_s:
-            return None
-        if not (math.isfinite(snap.ground_speed_m_s) and snap.ground_speed_m_s <= tol.speed_m_s):
-            return None
-        if math.isfinite(snap.climb_rate_m_s) and abs(snap.climb_rate_m_s) > tol.speed_m_s:
-            return None
-        if not error.within(tol):
+            refused = dict(self.refused.get(slot.waypoint_seq, {}))
+            return Shot(slot, "hold over", pose_error(snap, slot, heading), waited, 0.0, refused)
+        age_s = now_s - snap.position_t
+        ahead_s = max(0.0, age_s) * snap.clock_rate + self.lag.seconds
+        error = pose_error(snap, slot, heading, ahead_s)
+        refusal = _refusal(snap, error, tol, waited_s=waited, age_s=age_s)
+        if refusal is not None:
+            self.refused.setdefault(slot.waypoint_seq, Counter())[refusal] += 1
             return None
         self.fired.add(slot.waypoint_seq)
-        return slot, "pose"
+        return Shot(slot, "pose", error, waited, ahead_s, dict(self.refused.get(slot.waypoint_seq, {})))
+
+
+def _refusal(snap: Snapshot, error: PoseError, tol: PoseTolerance, *, waited_s: float, age_s: float) -> str | None:
+    """Why the vehicle is not at its pose now (None: it is): a stale position, moving, off the pose."""
+    if age_s > tol.fresh_s:
+        return "stale"
+    if not (math.isfinite(snap.ground_speed_m_s) and snap.ground_speed_m_s <= tol.speed_m_s):
+        return "moving"
+    if math.isfinite(snap.climb_rate_m_s) and abs(snap.climb_rate_m_s) > tol.speed_m_s:
+        return "climbing"
+    if error.heading_deg is not None and abs(error.heading_deg) > tol.heading_deg:
+        return "heading"
+    if error.distance_m > tol.position_after(waited_s):
+        return "off"
+    return None
