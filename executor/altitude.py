@@ -31,6 +31,9 @@ __all__ = ["align_home_altitude", "planned_amsl_m"]
 log = logging.getLogger("executor.altitude")
 
 SET_HOME = 179  # MAV_CMD_DO_SET_HOME
+# PX4 answers a COMMAND_INT in any other frame with UNSUPPORTED_MAV_FRAME ("frame invalid for
+# command 179", mavlink_receiver.cpp); its altitude is AMSL, as the plan's take-off altitude.
+MAV_FRAME_GLOBAL_INT = 5
 ACCEPTED = 0
 
 
@@ -63,7 +66,7 @@ async def align_home_altitude(
         hub.event("warning", message)
         return None
     result = await link.send_command_int(
-        SET_HOME, [0.0], snap.home_latitude_deg, snap.home_longitude_deg, target, frame=0
+        SET_HOME, [0.0], snap.home_latitude_deg, snap.home_longitude_deg, target, frame=MAV_FRAME_GLOBAL_INT
     )
     if result != ACCEPTED:
         raise FlightError(f"the vehicle refused to set its home altitude to the plan's (result {result})")

@@ -524,9 +524,10 @@ class Link:
         await self.call(f"command {command}", lambda: self.direct.send_message(message), timeout_s=2.0)
 
     async def send_command_int(
-        self, command: int, params: list[float], lat_deg: float, lon_deg: float, alt_m: float, frame: int = 0
+        self, command: int, params: list[float], lat_deg: float, lon_deg: float, alt_m: float, frame: int = 5
     ) -> int:
-        """Send a COMMAND_INT (positions as degE7, no float32 rounding) and return its MAV_RESULT."""
+        """Send a COMMAND_INT (positions as degE7, no float32 rounding) and return its MAV_RESULT; frame 5
+        (MAV_FRAME_GLOBAL_INT, altitude AMSL) is the only one PX4 accepts."""
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
 
         fields: dict[str, Any] = {
