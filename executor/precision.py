@@ -104,6 +104,10 @@ class PoseTolerance:
     max_wait_s: float = 12.0
     heading_deg: float = 2.0
     speed_m_s: float = 0.8  # slower than this (PX4 holds with gusts pushing it about)
+    # ... and moving no more than this between the sample and the shutter: the prediction along the
+    # velocity is only as good as the velocity stays, so a long lag (a loaded machine, fast time)
+    # asks for a slower vehicle
+    motion_m: float = 0.2
     fresh_s: float = 0.5  # a position older than this (wall) is not judged
     unattended_hold_s: float = 15.0  # the hold on the wire: PX4 shoots by itself after it
     shutter_lag_s: float = 0.1  # first guess of decision-to-shutter (vehicle s), then learned (ShutterLag)
@@ -111,6 +115,16 @@ class PoseTolerance:
     # wait for the pose measured in the simulator with gusts (the longest is ``max_wait_s``; the
     # in-flight time model turns home early if waits run long).
     expected_wait_s: float = 5.0
+
+    def motion_after(self, waited_s: float) -> tuple[float, float]:
+        """The speed (m/s) and the motion to the shutter (m) allowed after waiting ``waited_s``.
+
+        They widen with the position tolerance once it is past ``settled_m``: in a long gust the
+        vehicle is pushed about for many seconds, and a shot predicted along a 1 m/s velocity is
+        still better than the one at the end of the wait, wherever the vehicle is then.
+        """
+        k = max(1.0, self.position_after(waited_s) / self.settled_m)
+        return self.speed_m_s * k, self.motion_m * k
 
     def position_after(self, waited_s: float) -> float:
         """The 3-D position tolerance after waiting ``waited_s`` at the pose."""
@@ -253,7 +267,7 @@ class CaptureGate:
         age_s = now_s - snap.position_t
         ahead_s = max(0.0, age_s) * snap.clock_rate + self.lag.seconds
         error = pose_error(snap, slot, heading, ahead_s)
-        refusal = _refusal(snap, error, tol, waited_s=waited, age_s=age_s)
+        refusal = _refusal(snap, error, tol, waited_s=waited, age_s=age_s, ahead_s=ahead_s)
         if refusal is not None:
             self.refused.setdefault(slot.waypoint_seq, Counter())[refusal] += 1
             return None
@@ -261,13 +275,16 @@ class CaptureGate:
         return Shot(slot, "pose", error, waited, ahead_s, dict(self.refused.get(slot.waypoint_seq, {})))
 
 
-def _refusal(snap: Snapshot, error: PoseError, tol: PoseTolerance, *, waited_s: float, age_s: float) -> str | None:
+def _refusal(
+    snap: Snapshot, error: PoseError, tol: PoseTolerance, *, waited_s: float, age_s: float, ahead_s: float
+) -> str | None:
     """Why the vehicle is not at its pose now (None: it is): a stale position, moving, off the pose."""
     if age_s > tol.fresh_s:
         return "stale"
-    if not (math.isfinite(snap.ground_speed_m_s) and snap.ground_speed_m_s <= tol.speed_m_s):
+    speed, (speed_limit, motion_limit) = snap.ground_speed_m_s, tol.motion_after(waited_s)
+    if not (math.isfinite(speed) and speed <= speed_limit and speed * ahead_s <= motion_limit):
         return "moving"
-    if math.isfinite(snap.climb_rate_m_s) and abs(snap.climb_rate_m_s) > tol.speed_m_s:
+    if math.isfinite(snap.climb_rate_m_s) and abs(snap.climb_rate_m_s) > speed_limit:
         return "climbing"
     if error.heading_deg is not None and abs(error.heading_deg) > tol.heading_deg:
         return "heading"

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import csv
 import json
+import math
 import os
 import random
 import signal
 import sqlite3
+import statistics
 import subprocess
 import sys
 import time
@@ -150,6 +153,43 @@ def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
         assert abs(float(lat) - tag.latitude_deg) < 1e-8 and abs(float(alt) - tag.altitude_amsl_m) < 1e-3
         assert abs(float(pitch) - tag.camera_pitch_deg) < 0.01
     assert (run_dir / "geotags.csv").read_text().count("\n") == len(tags) + 1
+
+
+def _distance_3d_m(survey: Survey, tag: Geotag) -> float:
+    """Geotag (the vehicle's estimate at the shutter) to its planned pose, in the plan's AMSL frame."""
+    pose = next(item for m in survey.missions for item in m.photos if item.id == tag.photo_id)
+    horizontal = distance_m(tag.latitude_deg, tag.longitude_deg, pose.latitude_deg, pose.longitude_deg)
+    vertical = tag.altitude_amsl_m - (survey.takeoff.altitude_amsl_m + pose.relative_altitude_m)
+    return math.hypot(horizontal, vertical)
+
+
+def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m: float) -> None:
+    """Issue 19: with --precise-capture the shutter fires when the vehicle is at the planned pose,
+    not when PX4's hold ends wherever gusts have pushed it (PX4's way: 1.04 m median in 2 m drift and
+    5 m/s wind). Judged from the camera's own positions against the plan: in ideal conditions every
+    photo within 0.3 m, with drift and gusts the median within the issue's 0.3 m and every photo
+    taken at the pose (not because the wait ran out) within its 0.8 m; most are taken at the pose
+    (a long gust can outlast the wait: then the photo is taken where the vehicle is)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight
+    with simulator_for(survey, speed=2.0 if noise_m else 4.0, **realistic(noise_m, seed=4)) as sim:
+        done = subprocess.run(
+            fly_command(survey_file, sim, run_dir, "--precise-capture"), capture_output=True, text=True, timeout=170
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+    errors = {tag.photo_id: _distance_3d_m(survey, tag) for tag in tags}
+    with Journal.open(run_dir) as journal:
+        why = {d["photo_id"]: d["why"] for _, _, d in journal.events("shutter")}
+    assert set(why) == set(errors)  # every photo was the executor's own shot
+    if noise_m == 0:
+        assert max(errors.values()) <= 0.3, errors
+        return
+    assert statistics.median(errors.values()) <= 0.3, errors
+    assert all(errors[p] <= 0.8 for p, w in why.items() if w == "pose"), (errors, why)
+    assert sum(w == "pose" for w in why.values()) > len(why) / 2, why
 
 
 def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path, noise_m: float) -> None:
@@ -325,9 +365,9 @@ def test_sigterm_mid_flight_stops_at_once_and_hands_the_armed_vehicle_over_expli
         assert [d for _, _, d in journal.events("handed_over") if d.get("in_air")]
 
 
-def test_kill9_and_resume(tmp_path: Path) -> None:
+def test_kill9_and_resume(tmp_path: Path, noise_m: float) -> None:
     """kill -9 of the executor at random moments (start-up, mid-flight, during the swap), then
-    --resume each time, in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
+    --resume each time, ideal and in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
     none doubled. Once, the vehicle takes two photos while no executor listens: PX4 does not send
     them again by itself, so the resumed executor asks for them by image index."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
@@ -345,7 +385,7 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
     kills = 0
     # slower than the other tests, so that a restarted executor (2-6 s on a loaded machine: start-up,
     # connect, 1.5 s of telemetry) finds the vehicle still flying
-    with simulator_for(survey, speed=5.0, **realistic(NOISE_M, seed=5)) as sim:
+    with simulator_for(survey, speed=5.0, **realistic(noise_m, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
         for captures, extra, while_down in kill_after:
             process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -367,7 +407,7 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
         done = subprocess.run(command, capture_output=True, text=True, timeout=150)
         assert done.returncode == 0, done.stderr[-2000:]
         assert kills >= 3
-        assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             resumed = [d for _, _, d in journal.events("resume")]
             asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
@@ -410,6 +450,80 @@ def test_kill9_then_the_vehicle_lands_unattended_and_resume_recovers_its_capture
             tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
         assert resumed and resumed[0]["vehicle"] == "on the ground", resumed
         assert len(asked) >= 4 and asked <= tagged, (asked, tagged)
+
+
+def _card_of(sim: RunningSimulator, folder: Path, first_number: int) -> dict[int, str]:
+    """Every image the simulator's camera wrote, as small JPEGs numbered from ``first_number`` as a
+    card does (its own numbering, not the executor's); camera index -> file name."""
+    from PIL import Image
+
+    folder.mkdir(parents=True)
+    names = {}
+    for record in truth_captures(sim):
+        index = int(record["index"])
+        names[index] = f"DSC{first_number + index:05d}.JPG"
+        Image.new("RGB", (32, 24), (index % 255, 80, 160)).save(folder / names[index], quality=80)
+    return names
+
+
+def test_kill9_resume_accounts_for_every_camera_image_and_dataset_ties_every_file(
+    tmp_path: Path, noise_m: float
+) -> None:
+    """Issue 19: kill -9 mid-flight while the camera goes on shooting, then --resume, with precise
+    capture. Judged from the simulator's own record of every image its camera wrote: the geotags
+    hold every planned photo once, each with the camera index of the image shot at it (the one whose
+    reported position it carries), no index twice; camera_images.csv lists every index the camera
+    used exactly once; and 'archcapture dataset' on a card numbered its own way ties every photo to
+    the file the camera wrote at that photo."""
+    survey = make_survey(levels=(6.0, 10.0), flight_time_s=250.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    # 5x: a restarted executor (2-6 s on a loaded machine) still finds the vehicle in the air
+    with simulator_for(survey, speed=5.0, **realistic(noise_m, seed=11)) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir, "--precise-capture"),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.monotonic() + 90
+        while len(truth_captures(sim)) < 3 and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        while len(truth_captures(sim)) < 5 and time.monotonic() < deadline:  # two images while down
+            time.sleep(0.02)
+        resume = fly_command(None, sim, run_dir, "--resume", str(run_dir), "--precise-capture")
+        done = subprocess.run(resume, capture_output=True, text=True, timeout=200)
+        assert done.returncode == 0, done.stderr[-2000:]
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        truth = truth_captures(sim)
+        card = _card_of(sim, tmp_path / "card" / "DCIM", first_number=117)
+    shot_at = {
+        tag.photo_id: next(
+            int(r["index"])
+            for r in truth
+            if abs(r["reported_lat"] - tag.latitude_deg) < 2e-7
+            and abs(r["reported_lon"] - tag.longitude_deg) < 2e-7
+            and abs(r["reported_rel_alt"] - tag.relative_altitude_m) < 0.01  # the levels share x, y
+        )
+        for tag in tags
+    }
+    assert {t.photo_id: t.image_index for t in tags} == shot_at  # each geotag names its own image
+    assert len(set(shot_at.values())) == len(tags)  # no image counted twice
+    with (run_dir / "camera_images.csv").open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    listed = [int(r["image_index"]) for r in rows]
+    assert sorted(listed) == sorted(int(r["index"]) for r in truth)  # every image the camera wrote, once
+    geotagged = {int(r["image_index"]): r["photo_id"] for r in rows if r["status"] == "geotag"}
+    assert geotagged == {index: photo for photo, index in shot_at.items()}
+    out = tmp_path / "project"
+    report = subprocess.run(
+        [sys.executable, "-m", "archcapture", "dataset", str(run_dir), str(tmp_path / "card"), "-o", str(out), "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    pairs = {m["photo_id"]: m["image"] for m in json.loads(report.stdout)["matches"]}
+    assert pairs == {photo: card[index] for photo, index in shot_at.items()}
 
 
 @run_async

@@ -527,27 +527,29 @@ def _holding(frame: LocalFrame, *, north_m: float, north_m_s: float, age_s: floa
 
 
 def test_the_gate_shoots_where_the_vehicle_will_be_when_the_shutter_fires() -> None:
-    """Gusts move a holding vehicle by decimetres a second: a sample 0.1 s old plus 0.4 s to the
-    shutter is half a second of motion. 0.3 m short of the pose and closing at 0.6 m/s it will be on
-    the pose; 0.1 m off and leaving at 0.6 m/s it will be 0.4 m off. Judging the sample itself gets
-    both wrong."""
+    """Gusts move a holding vehicle by decimetres a second: a sample 0.05 s old plus 0.2 s to the
+    shutter is a quarter of a second of motion. 0.2 m short of the pose and closing at 0.4 m/s it
+    will be 0.1 m off; 0.1 m off and leaving at 0.4 m/s it will be 0.2 m off. Judging the sample
+    itself gets both wrong. Faster, or with a longer lag, the prediction is not trusted at all."""
     slot, frame = _slot_and_frame()
     now = 1000.0
     kwargs = {"now_s": now, "vehicle_s": 50.0, "hold_s": {3: 6.0}}
-    closing = _holding(frame, north_m=-0.3, north_m_s=0.6, age_s=0.1, now=now)
-    leaving = _holding(frame, north_m=0.1, north_m_s=0.6, age_s=0.1, now=now)
-    shot = CaptureGate(PoseTolerance(shutter_lag_s=0.4)).due(closing, [slot], {3: 0.0}, **kwargs)
-    assert shot is not None and shot.why == "pose" and abs(shot.ahead_s - 0.5) < 1e-9
-    assert shot.error.horizontal_m < 0.02  # on the pose at the shutter
-    gate = CaptureGate(PoseTolerance(shutter_lag_s=0.4))
+    closing = _holding(frame, north_m=-0.2, north_m_s=0.4, age_s=0.05, now=now)
+    leaving = _holding(frame, north_m=0.1, north_m_s=0.4, age_s=0.05, now=now)
+    shot = CaptureGate(PoseTolerance(shutter_lag_s=0.2)).due(closing, [slot], {3: 0.0}, **kwargs)
+    assert shot is not None and shot.why == "pose" and abs(shot.ahead_s - 0.25) < 1e-9
+    assert abs(shot.error.horizontal_m - 0.1) < 0.01  # where it will be at the shutter
+    gate = CaptureGate(PoseTolerance(shutter_lag_s=0.2))
     assert gate.due(leaving, [slot], {3: 0.0}, **kwargs) is None
     assert gate.refused[3] == {"off": 1}
     # the same samples judged as they are (fresh, an instant shutter): both wrong
     now_samples = [dataclasses.replace(s, position_t=now) for s in (closing, leaving)]
-    naive = CaptureGate(PoseTolerance(shutter_lag_s=0.0))
-    assert naive.due(now_samples[0], [slot], {3: 0.0}, **kwargs) is None
-    naive2 = CaptureGate(PoseTolerance(shutter_lag_s=0.0))
-    assert naive2.due(now_samples[1], [slot], {3: 0.0}, **kwargs) is not None
+    assert CaptureGate(PoseTolerance(shutter_lag_s=0.0)).due(now_samples[0], [slot], {3: 0.0}, **kwargs) is None
+    assert CaptureGate(PoseTolerance(shutter_lag_s=0.0)).due(now_samples[1], [slot], {3: 0.0}, **kwargs) is not None
+    # 0.4 m/s over a 0.65 s lag is 0.26 m of motion: no prediction is trusted that far
+    slow_link = CaptureGate(PoseTolerance(shutter_lag_s=0.6))
+    assert slow_link.due(closing, [slot], {3: 0.0}, **kwargs) is None
+    assert slow_link.refused[3] == {"moving": 1}
 
 
 def test_the_gate_waits_no_longer_than_its_limit_and_never_past_px4s_own_hold() -> None:
@@ -579,3 +581,18 @@ def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
     lag.captured("P1", 209.0)  # PX4's own shot after the hold
     lag.captured("P2", 300.0)  # never sent
     assert abs(lag.seconds - (0.1 + lag.weight * 0.4)) < 1e-9
+
+
+def test_a_vehicle_pushed_about_by_a_long_gust_is_shot_moving_before_the_wait_runs_out() -> None:
+    """Late in the wait the speed allowed widens with the position tolerance: a vehicle swinging
+    through its pose at 1.2 m/s is refused early (its pose is no settled one) and taken after 11 s
+    (predicted along its velocity), not left to the end of the wait wherever it is then."""
+    slot, frame = _slot_and_frame()
+    swinging = _holding(frame, north_m=-0.1, north_m_s=1.2, age_s=0.0, now=100.0)
+    gate = CaptureGate(PoseTolerance(shutter_lag_s=0.1))
+    hold = {3: 1.0 + gate.tolerance.expected_wait_s}
+    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
+    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=5.0, hold_s=hold) is None
+    shot = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0, hold_s=hold)
+    assert shot is not None and shot.why == "pose" and shot.refused == {"moving": 2}
+    assert abs(shot.error.horizontal_m - 0.02) < 0.01  # where it will be at the shutter: 0.12 m on
