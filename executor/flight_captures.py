@@ -61,7 +61,6 @@ from executor.flight_state import (
     _MISSION_COMPLETE,
     _GATES,
     _AIRBORNE,
-    SET_MISSION_CURRENT,
     POSITION_RATE_HZ,
     RECOVER_WAIT_S,
     UNEXPECTED_LIMIT,

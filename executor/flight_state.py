@@ -73,7 +73,6 @@ class Phase(StrEnum):
 
 RECOVER_WAIT_S = 3.0  # an image asked for by index and not sent within this is unrecovered
 UNEXPECTED_LIMIT = 3  # the same unexpected error this often in a row: PX4's RTL, give up the flight
-SET_MISSION_CURRENT = 224  # MAV_CMD_DO_SET_MISSION_CURRENT
 POSITION_RATE_HZ = 20.0
 # A vehicle this close to a waypoint (acceptance radius plus GNSS drift) is holding at it.
 _SAME_POSE_M = 4.0

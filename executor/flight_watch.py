@@ -61,7 +61,6 @@ from executor.flight_state import (
     _MISSION_COMPLETE,
     _GATES,
     _AIRBORNE,
-    SET_MISSION_CURRENT,
     POSITION_RATE_HZ,
     RECOVER_WAIT_S,
     UNEXPECTED_LIMIT,
@@ -194,12 +193,11 @@ class WatchSteps(FlightState):
         self._track.watches.setdefault(
             slot.photo_id, _PhotoWatch(slot.photo_id, time.monotonic() + self.options.miss_grace_s)
         )
-        # MAV_CMD_DO_SET_MISSION_CURRENT, sent exactly once (a re-sent one would shoot again, wherever
-        # the vehicle is by then; MAVSDK's MISSION_SET_CURRENT waits for a MISSION_CURRENT naming the
-        # capture item, which never comes: PX4 is past it at once). Lost: PX4 shoots when its hold ends.
+        # MISSION_SET_CURRENT, sent exactly once (a re-sent one would shoot again, wherever the
+        # vehicle is by then). Lost: PX4 shoots when its hold ends.
         self._gate.lag.shot_sent(slot.photo_id, self.link.vehicle_time_s())
         try:
-            await self.link.send_command_once(SET_MISSION_CURRENT, [float(slot.capture_seq)])
+            await self.link.set_mission_current_once(slot.capture_seq)
         except FlightError as exc:
             log.warning("shoot at the pose of %s: %s (the photo is taken when the hold ends)", slot.photo_id, exc.message)
 

@@ -499,29 +499,23 @@ class Link:
         except (ValueError, TypeError, AttributeError):
             return -1
 
-    async def send_command_once(self, command: int, params: list[float | None]) -> None:
-        """Send a COMMAND_LONG once, no retransmission, no wait for the ack: for a command that must
-        not run twice (MAVSDK re-sends a command whose ack is slow; a second DO_SET_MISSION_CURRENT
-        to a capture item shoots again, wherever the vehicle is by then)."""
+    async def set_mission_current_once(self, seq: int) -> None:
+        """MISSION_SET_CURRENT for ``seq``, sent once, no wait: PX4 1.17 handles only this message
+        (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp), and MAVSDK's
+        own set_current_mission_item waits for a MISSION_CURRENT naming ``seq``, which never comes
+        when PX4 is past it at once (a capture item: it shoots and goes on)."""
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
 
-        fields: dict[str, Any] = {
-            "target_system": 1,
-            "target_component": 1,
-            "command": command,
-            "confirmation": 0,
-        }
-        for i, value in enumerate((params + [None] * 7)[:7], start=1):
-            fields[f"param{i}"] = value
+        fields = {"target_system": 1, "target_component": 1, "seq": int(seq)}
         message = MavlinkMessage(
-            message_name="COMMAND_LONG",
+            message_name="MISSION_SET_CURRENT",
             system_id=0,
             component_id=0,
             target_system_id=1,
             target_component_id=1,
             fields_json=json.dumps(fields),
         )
-        await self.call(f"command {command}", lambda: self.direct.send_message(message), timeout_s=2.0)
+        await self.call(f"set mission current {seq}", lambda: self.direct.send_message(message), timeout_s=2.0)
 
     async def send_command_int(
         self, command: int, params: list[float], lat_deg: float, lon_deg: float, alt_m: float, frame: int = 5
