@@ -233,8 +233,9 @@ def _plot(runs: dict[str, dict[str, list[float]]]) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    top = max(1.0, *(max(r["d3"], default=0.0) for r in runs.values()))  # never clip the worst photo
     for label, r in runs.items():
-        axes[0].hist(r["d3"], bins=30, range=(0, 1.0), histtype="step", label=label, linewidth=1.5)
+        axes[0].hist(r["d3"], bins=30, range=(0, top), histtype="step", label=label, linewidth=1.5)
         axes[1].scatter(r["h"], r["v"], s=8, label=label)
         axes[2].scatter(r["yaw"], r["pitch"], s=8, label=label)
     axes[0].axvline(0.3, color="grey", linestyle="--", linewidth=1)
