@@ -171,8 +171,9 @@ class FlightOptions:
     stall_growth_m: float = 5.0  # the target this much further away than it came closest: stalled
     stall_min_s: float = 30.0  # no item progress for this long (or twice the leg's time): stalled
     # Photos where planned (executor.precision): shoot when the vehicle is at the pose.
-    # Opt-in for now (--precise-capture): in fast-time simulation on a loaded machine the shutter's
-    # wall-clock latency still disturbs the attribution (see docs/executor.md).
+    # Opt-in (--precise-capture): with the executor gone PX4 holds each photo 15 s (a flight outlasts
+    # its battery plan), the 20x tests would only see its fallback, and its shutter does not work on
+    # PX4 1.17 yet (docs/executor.md).
     precise_capture: bool = False
     pose: PoseTolerance = PoseTolerance()
     # Home altitude set to the plan's take-off AMSL when they disagree by at most this (executor.altitude).

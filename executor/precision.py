@@ -11,11 +11,14 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
   hold by itself while the executor watches, so the shutter can never race the hold's end (a jump to a
   capture item PX4 has already left would shoot again, wherever the vehicle is by then);
 * while the vehicle holds there the executor watches its own estimate (position, height AMSL in
-  the plan's frame, heading, speed) and, once it is inside :class:`PoseTolerance`, sets the mission to
-  the waypoint's IMAGE_START_CAPTURE item (MISSION_SET_CURRENT): PX4 shoots at once and goes on;
-* if that never happens (gusts), the executor shoots when the planned hold is over (vehicle time:
-  a fast-time simulator runs faster than the executor's clock), as PX4 would have; with the executor
-  gone (kill -9, a hand-over) PX4 shoots after ``unattended_hold_s`` and flies on;
+  the plan's frame, heading, velocity) and, once the pose it will have at the shutter (moved on along
+  its velocity by the sample's age plus the learned :class:`ShutterLag`) is inside the widening
+  :class:`PoseTolerance`, sets the mission to the waypoint's IMAGE_START_CAPTURE item
+  (MISSION_SET_CURRENT): the simulator shoots at once and goes on (PX4 1.17 does not yet: see
+  docs/executor.md);
+* if that never happens (a long gust), the executor shoots when ``max_wait_s`` is over (vehicle time:
+  a fast-time simulator runs faster than the executor's clock); with the executor gone (kill -9, a
+  hand-over) PX4 shoots after ``unattended_hold_s`` and flies on;
 * MIS_YAW_ERR is lowered to the heading tolerance, because PX4 keeps the heading where it
   accepted it (the heading has to be right before the hold starts).
 
