@@ -143,7 +143,7 @@ class CommandHandler:
             log.warning("x/y invalid of command %d", cmd.command)
             return [DENIED]
         if cmd.is_int and cmd.frame != FRAME_GLOBAL_INT:
-            log.warning("frame invalid for command %d", cmd.command)
+            log.warning("frame invalid for command %d (frame %d)", cmd.command, cmd.frame)
             return [UNSUPPORTED_MAV_FRAME]
         if target == CAMERA_COMPID:
             if self.camera_mode != "mavlink":
