@@ -97,14 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="PX4 SIH battery: SIM_BAT_DRAIN/SIM_BAT_MIN_PCT, reset on disarm",
     )
     p.add_argument(
-        "--sih-estimator",
+        "--sih-noise",
         action="store_true",
-        help="the estimator errors PX4 SITL's SIH shows (EKF2-smoothed GPS noise, a slowly wandering height)",
+        help="the noise PX4 SITL's SIH shows: EKF2's jitter and wandering height, the height bobbing",
     )
     p.add_argument(
         "--sih",
         action="store_true",
-        help="PX4 SITL SIH as recorded: --sih-estimator --sih-battery, no wind and no GNSS drift",
+        help="PX4 SITL SIH as recorded: --sih-noise --sih-battery, no wind and no GNSS drift",
     )
     p.add_argument(
         "--camera",
@@ -165,7 +165,7 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         battery_s=args.battery_s,
         swap_s=args.swap_s,
         sih_battery=args.sih_battery or args.sih,
-        sih_estimator=args.sih_estimator or args.sih,
+        sih_noise=args.sih_noise or args.sih,
         camera=args.camera,
         truth_log=args.truth_log,
         control_port=args.control_port,

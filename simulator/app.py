@@ -57,7 +57,7 @@ class SimOptions:
     battery_s: float = 1200.0
     swap_s: float = 1.0
     sih_battery: bool = False
-    sih_estimator: bool = False  # the estimator errors of PX4 SITL's SIH (simulator.estimator)
+    sih_noise: bool = False  # the estimator errors of PX4 SITL's SIH (simulator.estimator)
     camera: str = "autopilot"
     truth_log: str | None = None
     control_port: int | None = None
@@ -90,7 +90,7 @@ class Simulator:
             home=options.home,
             ready_s=options.ready_s,
             gps_noise_m=options.gps_noise_m,
-            sih_estimator=options.sih_estimator,
+            sih_noise=options.sih_noise,
             seed=options.seed,
             wind_ne=options.wind_ne,
         )
@@ -150,7 +150,7 @@ class Simulator:
             home=list(o.home),
             camera=o.camera,
             sih_battery=o.sih_battery,
-            sih_estimator=o.sih_estimator,
+            sih_noise=o.sih_noise,
             battery_s=o.battery_s,
         )
         loop = asyncio.get_running_loop()

@@ -10,7 +10,7 @@ Two parts, added:
   ``run1_pre``: sd 0.034 / 0.058 m). Vertically the estimate wanders much more slowly and further:
   against SIH's range finder over its flat ground the estimated height was off by -1.0..+1.8 m, sd
   0.63 m, +1.0..+1.6 m for the whole of one flight (box survey on PX4 SITL, 2026-12-23): PX4's
-  vertical photo errors of 1.3-1.7 m came from there.
+  vertical photo errors of 1.3-1.7 m (``relative_alt`` is the range finder's height) came from there.
 
 Each part is a first-order Gauss-Markov process (the exact discretisation of a low-passed white
 noise), so the vehicle, which flies its estimate as PX4 flies EKF2's, moves smoothly.
@@ -27,7 +27,7 @@ __all__ = ["SIH_H_SIGMA_M", "SIH_H_TAU_S", "SIH_V_SIGMA_M", "SIH_V_TAU_S", "Esti
 
 SIH_H_SIGMA_M = 0.05  # per axis, EKF2-smoothed SIH GPS noise at rest (run1_pre: 0.034 / 0.058 m)
 SIH_H_TAU_S = 1.4  # its correlation time (run1_pre: 1.41 s)
-SIH_V_SIGMA_M = 0.6  # estimated height minus range-finder height on the box survey: sd 0.63 m
+SIH_V_SIGMA_M = 0.75  # estimated minus range-finder height on the box survey: mean 0.38, sd 0.63, RMS 0.74 m
 SIH_V_TAU_S = 120.0  # it stayed +1.0..+1.6 m through a 4-minute flight
 
 

@@ -18,7 +18,7 @@ import random
 from dataclasses import dataclass
 
 from simulator.battery import Battery, ChargeState
-from simulator.disturbances import Gusts
+from simulator.disturbances import BOB_SIGMA_M_S, BOB_TAU_S, GaussMarkov, Gusts
 from simulator.estimator import Estimator
 from simulator.events import SEV_CRITICAL, SEV_EMERGENCY, SEV_INFO, Capture, EventQueue
 from simulator.geo import LocalProjection
@@ -80,7 +80,7 @@ class Vehicle:
         home: tuple[float, float, float],
         ready_s: float = 3.0,
         gps_noise_m: float = 0.0,
-        sih_estimator: bool = False,
+        sih_noise: bool = False,
         seed: int = 0,
         wind_ne: tuple[float, float] = (0.0, 0.0),
     ) -> None:
@@ -98,7 +98,9 @@ class Vehicle:
         self.gps_noise_m = gps_noise_m
         self.wind_ne = wind_ne
         self.rng = random.Random(seed)
-        self.drift = Estimator(gps_noise_m, self.rng, sih=sih_estimator)
+        self.drift = Estimator(gps_noise_m, self.rng, sih=sih_noise)
+        # SIH's vehicle bobs in height while it flies (simulator.disturbances.BOB_SIGMA_M_S)
+        self.bob = GaussMarkov(BOB_SIGMA_M_S if sih_noise else 0.0, BOB_TAU_S, self.rng)
         self.gusts = Gusts(wind_ne, self.rng)
         self.gust_ne = (0.0, 0.0)
         self.t = 0.0
@@ -567,7 +569,8 @@ class Vehicle:
         push_e = steady_e - self.wind_i[1] + GUST_RESIDUAL * self.gust_ne[1]
         self.tn += (self.vn + push_n) * dt
         self.te += (self.ve + push_e) * dt
-        self.td += self.vd * dt
+        bob = 0.0 if sp.land else self.bob.step(dt)
+        self.td += (self.vd + bob) * dt
         if self.td > 0.0:
             self.td = 0.0
             self.vd = min(self.vd, 0.0)

@@ -552,7 +552,7 @@ def test_captured_relative_altitude_is_the_height_over_the_ground_not_over_home(
     points = [(10.0, 0.0), (10.0, 10.0)]
 
     async def body() -> None:
-        with running_simulator(speed=25, no_gcs=True, sih_estimator=True, seed=5) as sim:
+        with running_simulator(speed=25, no_gcs=True, sih_noise=True, seed=5) as sim:
             async with connected(sim.connection_url) as c:
                 await c.upload_and_settle(survey(points))
                 await arm_and_start(c)

@@ -166,7 +166,7 @@ def test_the_hold_runs_from_the_position_and_ends_once_the_heading_is_also_in() 
     assert shot.t_s - yaw_in < 0.2  # done at once then, no second wait of 2 s
 
 
-def test_sih_estimator_jitters_horizontally_and_wanders_vertically_as_px4_sih() -> None:
+def test_sih_noise_jitters_horizontally_and_wanders_vertically_as_px4_sih() -> None:
     """run1_pre (PX4 SITL at rest): the reported local position jitters 0.03-0.06 m per axis with a
     ~1.4 s correlation time; the box survey: the estimated height minus SIH's range finder had sd 0.63
     m and stayed +1.0..+1.6 m for a whole 4-minute flight. Without the SIH estimator there is none."""
@@ -195,7 +195,7 @@ def test_the_vehicle_flies_the_sih_estimate_so_its_true_height_is_off_by_it() ->
     """PX4 flies EKF2's estimate: with the SIH estimator the reported AMSL altitude is off the true one
     by the estimate's vertical error at the shot, and CAMERA_IMAGE_CAPTURED's relative altitude is the
     true height over the ground (PX4: gpos.alt - terrain_alt from SIH's range finder)."""
-    v, events = vehicle(sih_estimator=True, seed=11)
+    v, events = vehicle(sih_noise=True, seed=11)
     errors: list[float] = []
     original = v.shoot
 
@@ -210,3 +210,23 @@ def test_the_vehicle_flies_the_sih_estimate_so_its_true_height_is_off_by_it() ->
     assert abs(errors[0]) > 0.1  # this seed's estimate is off
     assert shot.reported_alt_amsl_m - shot.alt_amsl_m == pytest.approx(errors[0], abs=0.05)  # one 50 ms step
     assert shot.ground_distance_m == pytest.approx(shot.rel_alt_m, abs=1e-6)
+
+
+def test_the_sih_vehicle_bobs_in_height_as_px4_sitl_did_at_the_wall_photos() -> None:
+    """PX4 SITL (box survey tlog): at the wall photos the estimated height was 0.23 m (median) and up to
+    0.7 m off the setpoint. With --sih-noise the simulator's vehicle is as unsteady; without, it holds
+    its height to the centimetre."""
+    for noisy in (True, False):
+        v, _ = vehicle(sih_noise=noisy, seed=2)
+        start_mission(v, [wp(0, 0, 0, 5, hold=1000.0)])
+        fly(v, 120, lambda v=v: v.runner.phase == "hold")
+        offsets = []
+        for _ in range(6000):  # 300 s
+            v.step(0.05)
+            offsets.append(abs(v.reported_rel_alt - 5.0))  # as PX4 reports it (estimate above home)
+        offsets.sort()
+        median, top = offsets[len(offsets) // 2], offsets[int(len(offsets) * 0.99)]
+        if noisy:
+            assert 0.12 <= median <= 0.4 and 0.4 <= top <= 1.2, (median, top)
+        else:
+            assert top < 0.02
