@@ -30,7 +30,8 @@ sys.path.insert(0, str(ROOT))
 
 from missions.geodesy import LocalFrame  # noqa: E402
 from missions.model import Camera, DroneLimits, PlanSettings  # noqa: E402
-from planning.pipeline import _photo_count, plan_details  # noqa: E402
+from planning.pipeline import plan_details  # noqa: E402
+from planning.wall_missions import photo_count  # noqa: E402
 from planning.scene import Level, Obstacle, Scene, load_scene  # noqa: E402
 from planning.solvers import _greedy_cover, demand, solve_exact, solve_ga, solve_greedy  # noqa: E402
 
@@ -173,7 +174,7 @@ def solver_table(scene: Scene, details: object, quick: bool) -> None:
     for mid, wp in list(details.walls.items())[: (3 if quick else None)]:
         a = wp.visibility
         n = (
-            _photo_count(scene, wp.safe.length_m) // 2
+            photo_count(scene, wp.safe.length_m) // 2
         )  # a tighter budget than the paper's N, where solvers differ
         g = solve_greedy(a, n, k)
         ga = solve_ga(

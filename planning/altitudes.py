@@ -319,3 +319,30 @@ def over_roof_layer(scene: Scene, layer: Layer, roof_m: float) -> Layer | None:
     depth = max((alt - middle) / math.tan(math.radians(OVER_ROOF_INCIDENCE_DEG)), scene.plan.min_clearance_m)
     pitch = _pitch_towards(alt, middle, depth)
     return _looking_down(layer, alt, middle, pitch, "over-roof layer")
+
+
+BRIDGE_PITCH_DEG = -45.0  # a bridge layer looks down this steeply: 45 deg from the wall layers' views
+# and from the roof's nadir views, the most either pair turns (Smith et al. 2018's matchability midpoint)
+BRIDGE_NOTE = "bridge layer"  # what marks a bridge layer (its missions plan no free-space tours)
+BRIDGE_ROWS_M = 2.0  # a bridge layer answers for the top this much of its band's wall
+
+
+def bridge_layer(scene: Scene, lo: float, hi: float) -> Layer | None:
+    """An oblique ring over the roof edge of the band [lo, hi], tying the roof photos to the walls.
+
+    Wall layers look level and the roof lawnmower straight down: no pair of them shares enough
+    surface under a small enough turn to match, so Structure from Motion makes the roof a model of
+    its own (docs/reconstruction.md). Flown at ``distance_m`` out, as high above the band's top as
+    that, the gimbal at ``BRIDGE_PITCH_DEG`` centres the frame on the roof edge: the top of the wall
+    and the roof's margin in every photo. None above the altitude limit or where no roof is
+    exposed at ``hi`` (a band under a taller part of the same footprint).
+    """
+    if not any(abs(lv.height_m - hi) < 1e-3 for lv in scene.levels) and scene.levels:
+        return None
+    d = scene.plan.distance_m
+    alt = hi + d * math.tan(math.radians(-BRIDGE_PITCH_DEG))
+    if alt > scene.drone.max_altitude_m:
+        return None
+    resp_lo = max(lo, hi - BRIDGE_ROWS_M)
+    slice_z = float(np.clip(hi - 0.05, lo + 0.05, hi - 0.05))
+    return Layer(alt, slice_z, lo, hi, BRIDGE_PITCH_DEG, resp_lo, hi - 0.25, BRIDGE_NOTE)

@@ -341,31 +341,31 @@ def _in_frustum(
     return np.flatnonzero(ok)
 
 
-def count_views(
+def sightings(
     scene: Scene,
     photos: Sequence[Photo],
     mesh: trimesh.Trimesh,
     centres: FloatArray,
     normals: FloatArray,
-    *,
-    max_range_m: float | None = None,
-) -> npt.NDArray[np.int64]:
-    """For every patch, the photos that see it: inside the frustum, and the ray to it hits nothing first.
+    max_range_m: float | Sequence[float],
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Every (photo, patch) pair where the photo sees the patch: inside the frustum, within the
+    photo's range, and the ray to it hits nothing first.
 
     Every photo's rays go to Embree in one call (one call per photo cost more than the casting);
     the first hit along a ray decides, which is the same as "any hit before the patch".
     """
-    views = np.zeros(len(centres), np.int64)
-    origins, targets, patch = [], [], []
-    max_range = RANGE_FACTOR * scene.plan.distance_m if max_range_m is None else max_range_m
-    for ph in photos:
-        idx = _in_frustum(scene, ph, centres, normals, max_range)
+    ranges = np.broadcast_to(np.asarray(max_range_m, float), (len(photos),))
+    origins, targets, patch, owner = [], [], [], []
+    for i, ph in enumerate(photos):
+        idx = _in_frustum(scene, ph, centres, normals, float(ranges[i]))
         if len(idx):
             origins.append(np.tile([ph.x, ph.y, ph.z], (len(idx), 1)))
             targets.append(centres[idx] + RAY_EPS_M * normals[idx])
             patch.append(idx)
+            owner.append(np.full(len(idx), i, np.int64))
     if not patch:
-        return views
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     origin, target, idx = np.vstack(origins), np.vstack(targets), np.concatenate(patch)
     dirs = target - origin
     tdist = np.linalg.norm(dirs, axis=1)
@@ -375,8 +375,22 @@ def count_views(
     if len(ray_idx):
         hit_d = np.linalg.norm(locs - origin[ray_idx], axis=1)
         blocked[ray_idx[hit_d < tdist[ray_idx] - RAY_EPS_M]] = True
-    np.add.at(views, idx[~blocked], 1)
-    return views
+    return np.concatenate(owner)[~blocked], idx[~blocked].astype(np.int64)
+
+
+def count_views(
+    scene: Scene,
+    photos: Sequence[Photo],
+    mesh: trimesh.Trimesh,
+    centres: FloatArray,
+    normals: FloatArray,
+    *,
+    max_range_m: float | None = None,
+) -> npt.NDArray[np.int64]:
+    """For every patch, how many photos see it (``sightings``)."""
+    max_range = RANGE_FACTOR * scene.plan.distance_m if max_range_m is None else max_range_m
+    _, idx = sightings(scene, photos, mesh, centres, normals, max_range)
+    return np.bincount(idx, minlength=len(centres)).astype(np.int64)
 
 
 def evaluate_photos(

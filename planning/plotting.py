@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from shapely.geometry.base import BaseGeometry
@@ -25,7 +26,7 @@ from shapely.geometry.base import BaseGeometry
 from missions.model import ItemKind, Mission, MissionKind, Survey
 from planning.geometry import as_polygons
 
-__all__ = ["RoofPolygon", "plot_mission", "plot_overview"]
+__all__ = ["RoofPolygon", "plot_mission", "plot_overview", "plot_viewgraph"]
 
 DPI = 110
 ARROW_M = 3.0
@@ -229,4 +230,41 @@ def plot_overview(path: Path, survey: Survey, footprint: BaseGeometry) -> Path:
     _frame_on(ax, fence)
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=7)
+    return _save(fig, path)
+
+
+def plot_viewgraph(path: Path, graph: Any, outline: BaseGeometry) -> Path:
+    """The predicted view graph (``planning.viewgraph.ViewGraph``) in plan and in elevation: photos
+    coloured by component, matchable pairs in grey, bridges in red, articulation photos ringed."""
+    fig = plt.figure(figsize=(11.0, 5.5))
+    top = fig.add_axes((0.06, 0.1, 0.42, 0.8))
+    side = fig.add_axes((0.56, 0.1, 0.42, 0.8))
+    pos = graph.positions
+    _fill(top, outline, color="#cccccc")
+    comp = np.zeros(len(pos), int)
+    for c, members in enumerate(graph.components):
+        comp[list(members)] = c
+    bridges = {tuple(b) for b in graph.bridges}
+    pairs = np.array([(a, b) for a, b, _ in graph.edges], dtype=int).reshape(-1, 2)
+    red = np.array([(int(a), int(b)) in bridges for a, b in pairs], dtype=bool)
+    for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+        # one collection per kind: thousands of pairs drawn one plot call each took seconds
+        segs = np.stack([pos[pairs[:, 0]][:, [i, j]], pos[pairs[:, 1]][:, [i, j]]], axis=1)
+        ax.add_collection(LineCollection(segs[~red], colors="0.7", linewidths=0.3, zorder=1))
+        ax.add_collection(LineCollection(segs[red], colors="red", linewidths=1.5, zorder=1))
+        if len(pos):
+            ax.scatter(pos[:, i], pos[:, j], c=comp, cmap="tab10", vmin=0, vmax=9, s=10, zorder=2)
+        art = list(graph.articulation)
+        if art:
+            ax.scatter(pos[art, i], pos[art, j], s=60, facecolors="none", edgecolors="red", zorder=3)
+    top.set_aspect("equal")
+    top.set_xlabel("east (m)")
+    top.set_ylabel("north (m)")
+    side.set_xlabel("east (m)")
+    side.set_ylabel("up (m)")
+    fig.suptitle(
+        f"predicted view graph: {len(pos)} photos, {len(graph.edges)} pairs, "
+        f"{len(graph.components)} component(s), {len(graph.bridges)} bridge(s), "
+        f"{len(graph.articulation)} articulation photo(s)"
+    )
     return _save(fig, path)

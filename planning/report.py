@@ -31,6 +31,7 @@ from planning.evaluate import (
 from planning.pipeline import PlanDetails, plan_details
 from planning.scene import Scene
 from planning.shortfall import shortfall
+from planning.viewgraph import ViewGraph, summary_lines, survey_viewgraph, write_viewgraph
 
 __all__ = ["PICTURE_WORKERS", "report_markdown", "write_report"]
 
@@ -79,6 +80,7 @@ def report_markdown(
     pictures: list[str],
     site_model: list[str] | None = None,
     unseen: list[str] | None = None,
+    viewgraph: list[str] | None = None,
 ) -> str:
     """The report text; ``site_model`` says what the obstacle model holds, ``unseen`` what the plan
     leaves short of K views and why (``planning.shortfall``)."""
@@ -121,6 +123,8 @@ def report_markdown(
                 f"This plan uses {100.0 * ours.photo_count / max(base.photo_count, 1):.0f}% of the baseline's photos.",
             ]
         lines.append("")
+    if viewgraph:
+        lines += viewgraph
     if site_model:
         lines += ["## Site model", "", *[f"- {n}" for n in site_model], ""]
     if unseen:
@@ -271,6 +275,7 @@ def write_report(
     try:
         jobs = _picture_jobs(survey, scene, staging, details) if pictures else []
         ours = base = roof = None
+        graph: ViewGraph | None = None
         t_pictures = t0 = time.perf_counter()
         with _drawing(jobs, on_picture):
             if evaluate:
@@ -278,6 +283,7 @@ def write_report(
                 ours = evaluate_survey(survey, scene, check=check)
                 roof = evaluate_roof(survey, scene, mesh=check.mesh) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(scene), check=check) if baseline else None
+                graph = survey_viewgraph(survey, scene, check=check)
                 if on_stage is not None:
                     on_stage("3-D check", time.perf_counter() - t0)
             if meanwhile is not None:
@@ -286,6 +292,13 @@ def write_report(
             on_stage("pictures (drawn alongside)", time.perf_counter() - t_pictures)
         for picture, _ in jobs:
             picture.replace(out / picture.name)
+        if graph is not None:  # written once the plan's outputs are: a refused plan leaves none
+            write_viewgraph(graph, out / "viewgraph.json")
+        names = [picture.name for picture, _ in jobs]
+        if pictures and graph is not None:
+            from planning.plotting import plot_viewgraph
+
+            names.append(plot_viewgraph(out / "viewgraph.png", graph, footprint_all(scene)).name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     plan = survey.plan
@@ -296,6 +309,14 @@ def write_report(
             f"`planning.evaluate`): {_pct(ours.observable_fraction)} %."
         )
     path = out / "report.md"
-    text = report_markdown(survey, ours, base, [p.name for p, _ in jobs], scene.site_model.summary(), unseen)
+    text = report_markdown(
+        survey,
+        ours,
+        base,
+        names,
+        scene.site_model.summary(),
+        unseen,
+        summary_lines(graph) if graph is not None else None,
+    )
     path.write_text(text, encoding="utf-8")
     return path

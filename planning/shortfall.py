@@ -34,7 +34,7 @@ from planning.visibility import geometric_visibility
 
 if TYPE_CHECKING:
     from planning.evaluate import Evaluation
-    from planning.pipeline import WallPlan
+    from planning.layer_context import WallPlan
 
 __all__ = ["REASONS", "Shortfall", "shortfall"]
 

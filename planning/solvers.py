@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +46,7 @@ SOLVERS = ("min-photos", "greedy", "exact", "ga")
 MIN_PHOTOS_NODE_LIMIT = 300  # branch-and-bound nodes of the default solver's ILP (a deterministic budget)
 EXACT_NODE_LIMIT = 5000  # the same for ``exact``; the time limit is only a safety net
 REFILL_GAIN_FRACTION = 0.8  # kicks refill among poses with at least this share of the best gain
+STAB_TAIL = 0.25  # a view window is stabbed among its farthest quarter of candidates
 ILS_KICKS = 150  # perturbation rounds of the greedy solver's iterated local search
 GA_POPULATION = 60
 GA_MAX_GENERATIONS = 300
@@ -84,6 +86,9 @@ def paper_photo_count(path_length_m: float, footprint_width_m: float, k: int, ca
     return int(max(1, min(cap, math.ceil((k + 1) * path_length_m / max(footprint_width_m, 1e-6)))))
 
 
+Windows = Sequence[npt.NDArray[np.int64]]
+
+
 def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64]) -> list[int]:
     """Greedy set multi-cover: add the pose that serves most unmet demand until all is met."""
     residual = need.copy()
@@ -102,21 +107,88 @@ def _greedy_cover(a: BoolMatrix, need: npt.NDArray[np.int64]) -> list[int]:
     return _prune(a, chosen, need)
 
 
-def _prune(a: BoolMatrix, chosen: list[int], need: npt.NDArray[np.int64]) -> list[int]:
-    """Drop poses whose removal keeps every demand met (least useful first)."""
+def _prune(
+    a: BoolMatrix, chosen: list[int], need: npt.NDArray[np.int64], windows: Windows = ()
+) -> list[int]:
+    """Drop poses whose removal keeps every demand met and every view window filled (least
+    useful first)."""
     chosen = list(chosen)
     counts = a[chosen].sum(axis=0)
+    in_window: list[list[int]] = [[] for _ in range(a.shape[0])]
+    for wi, w in enumerate(windows):
+        for c in w:
+            in_window[int(c)].append(wi)
+    filled = np.zeros(len(windows), np.int64)
+    for c in chosen:
+        for wi in in_window[c]:
+            filled[wi] += 1
     order = sorted(chosen, key=lambda c: int(a[c].sum()))
     for c in order:
         after = counts - a[c]
-        if np.all(after >= need):
+        if np.all(after >= need) and all(filled[wi] > 1 for wi in in_window[c]):
             chosen.remove(c)
             counts = after
+            for wi in in_window[c]:
+                filled[wi] -= 1
     return chosen
 
 
-def solve_min_photos(a: BoolMatrix, k: int, *, time_limit_s: float = 10.0) -> Selection:
-    """The fewest poses that give every patch as many views as it can get, up to K.
+def _stab_windows(a: BoolMatrix, windows: Windows) -> list[int]:
+    """Poses hitting every view window, the interval-stabbing way: windows in walking order, each
+    one not yet hit gets the pose that sees most among its farthest candidates (its last
+    ``STAB_TAIL`` share), so each photo reaches as far along the path as it can. On a closed
+    loop this is within one photo of the fewest."""
+    chosen: list[int] = []
+    hit = np.zeros(a.shape[0], bool)
+    seen = a.sum(axis=1)
+    for w in windows:
+        if hit[w].any():
+            continue
+        tail = w[int(len(w) * (1.0 - STAB_TAIL)) :]
+        best = int(tail[np.argmax(seen[tail])])
+        chosen.append(best)
+        hit[best] = True
+    return chosen
+
+
+def _cover_ilp(
+    a: BoolMatrix, need: npt.NDArray[np.int64], time_limit_s: float
+) -> tuple[npt.NDArray[np.int64] | None, float | None, list[str]]:
+    """The fewest poses meeting ``need`` (HiGHS, node limit): (poses or None, proven bound, notes)."""
+    t0 = time.perf_counter()
+    rows = np.flatnonzero(need > 0)
+    if not len(rows):
+        return np.zeros(0, np.int64), 0.0, []
+    useful = np.flatnonzero(a[:, rows].any(axis=1))
+    sub = sparse.csr_matrix(a[np.ix_(useful, rows)].T.astype(float))
+    res = milp(
+        c=np.ones(len(useful)),
+        constraints=[LinearConstraint(sub, lb=need[rows].astype(float), ub=np.inf)],
+        integrality=np.ones(len(useful)),
+        bounds=Bounds(0, 1),
+        options={"time_limit": time_limit_s, "node_limit": MIN_PHOTOS_NODE_LIMIT, "presolve": True},
+    )
+    notes = []
+    if time.perf_counter() - t0 >= time_limit_s:
+        notes.append(f"integer program stopped by the {time_limit_s:.1f} s safety time limit")
+    if res.x is None:
+        return None, None, [*notes, f"integer program gave no solution in {time_limit_s:.1f} s; greedy cover kept"]
+    bound = getattr(res, "mip_dual_bound", None)
+    chosen = useful[np.flatnonzero(res.x > 0.5)].astype(np.int64)
+    return chosen, float(bound) if bound is not None and np.isfinite(bound) else None, notes
+
+
+def solve_min_photos(
+    a: BoolMatrix, k: int, *, time_limit_s: float = 10.0, windows: Windows = ()
+) -> Selection:
+    """The fewest poses that give every patch as many views as it can get, up to K, with a pose
+    in every view window (``planning.overlap``: consecutive photos overlap enough to match).
+
+    Two stages: the windows are hit first (``_stab_windows``), then the integer program covers
+    what those poses leave of the K views; a last pass drops any pose that neither needs. Solved
+    jointly, HiGHS took the full 10 s per layer on a 12-storey tower without proving the optimum
+    (the window rows make the LP relaxation fractional; its best: 34 photos a layer); the stages
+    take a fraction of a second for 34-40.
 
     The ILP's budget is a node limit, so the result does not depend on the machine's speed;
     the time limit is only a safety net (if it strikes, the plan may differ between runs,
@@ -124,31 +196,27 @@ def solve_min_photos(a: BoolMatrix, k: int, *, time_limit_s: float = 10.0) -> Se
     """
     t0 = time.perf_counter()
     need = demand(a, k)
-    greedy = _greedy_cover(a, need)
-    notes: list[str] = []
+    windows = [w for w in windows if len(w)]
+    fixed = _stab_windows(a, windows)
+    seen = a[fixed].sum(axis=0) if fixed else np.zeros(a.shape[1], np.int64)
+    residual = np.maximum(need - seen, 0).astype(np.int64)
+    free = a.copy()
+    free[fixed] = False  # a pose already taken serves nothing more
+    greedy = _prune(a, fixed + _greedy_cover(free, residual), need, windows)
     best = np.array(sorted(greedy), dtype=np.int64)
-    rows = np.flatnonzero(need > 0)
-    if len(rows) and a.shape[0]:
-        useful = np.flatnonzero(a[:, rows].any(axis=1))
-        sub = sparse.csr_matrix(a[np.ix_(useful, rows)].T.astype(float))
-        res = milp(
-            c=np.ones(len(useful)),
-            constraints=[LinearConstraint(sub, lb=need[rows].astype(float), ub=np.inf)],
-            integrality=np.ones(len(useful)),
-            bounds=Bounds(0, 1),
-            options={"time_limit": time_limit_s, "node_limit": MIN_PHOTOS_NODE_LIMIT, "presolve": True},
-        )
-        if time.perf_counter() - t0 >= time_limit_s:
-            notes.append(f"integer program stopped by the {time_limit_s:.1f} s safety time limit")
-        if res.x is not None:
-            ilp = useful[np.flatnonzero(res.x > 0.5)]
-            if len(ilp) < len(best) and np.all(a[ilp].sum(axis=0) >= need):
-                best = np.sort(ilp)
-            bound_photos = getattr(res, "mip_dual_bound", None)
-            if bound_photos is not None and np.isfinite(bound_photos):
-                notes.append(f"photo count {len(best)}, proven lower bound {math.ceil(bound_photos - 1e-6)}")
-        else:
-            notes.append(f"integer program gave no solution in {time_limit_s:.1f} s; greedy cover kept")
+    notes: list[str] = []
+    if a.shape[0]:
+        ilp, bound, more = _cover_ilp(free, residual, time_limit_s)
+        notes += more
+        if ilp is not None:
+            joint = np.array(sorted(_prune(a, fixed + [int(c) for c in ilp], need, windows)), dtype=np.int64)
+            if len(joint) < len(best) and np.all(a[joint].sum(axis=0) >= need):
+                best = joint
+            if bound is not None:
+                notes.append(
+                    f"photo count {len(best)}; K views of what the {len(fixed)} window photos leave: "
+                    f"proven lower bound {math.ceil(bound - 1e-6)} more"
+                )
     lower = float(np.sum(k - need))
     return Selection(best, deficit(a, best, k), lower, "min-photos", time.perf_counter() - t0, tuple(notes))
 
@@ -372,10 +440,12 @@ def solve(
     n_headings: int,
     seed: int,
     time_limit_s: float,
+    windows: Windows = (),
 ) -> Selection:
-    """Dispatch to a solver by name (one of ``SOLVERS``)."""
+    """Dispatch to a solver by name (one of ``SOLVERS``); the view windows bind the default
+    solver only (the fixed-N solvers keep the paper's N)."""
     if name == "min-photos":
-        return solve_min_photos(a, k, time_limit_s=time_limit_s)
+        return solve_min_photos(a, k, time_limit_s=time_limit_s, windows=windows)
     if name == "greedy":
         return solve_greedy(a, n, k, time_limit_s=time_limit_s, seed=seed)
     if name == "exact":

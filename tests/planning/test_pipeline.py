@@ -145,7 +145,9 @@ def test_takeoff_is_outside_the_offset_paths_and_clear() -> None:
 
 
 def test_transits_inserted_where_a_leg_cuts_an_obstacle() -> None:
-    survey = plan_survey(neighbour_scene())
+    # few photos per layer (fixed N), so that legs are long enough to cut the neighbour's corner:
+    # the default solver's view windows keep consecutive photos too close for any leg to cut it
+    survey = plan_survey(neighbour_scene(solver="greedy", photos_per_mission=8))
     assert any(it.kind is ItemKind.TRANSIT for m in survey.missions for it in m.items)
 
 

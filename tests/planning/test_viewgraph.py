@@ -1,0 +1,118 @@
+"""Planning for reconstruction: view windows between neighbouring photos, bridge layers, the view graph."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from scenes import box, make_scene, tree
+
+from missions.model import ItemKind, Mission, MissionKind, Survey
+from planning import plan_details
+from planning.geometry import closed_arclength
+from planning.overlap import window_spacing_m
+from planning.scene import load_scene
+from planning.viewgraph import survey_viewgraph
+
+ROOT = Path(__file__).resolve().parents[2]
+BOX_SITE = ROOT / "examples" / "sites" / "synthetic-box" / "site.yaml"
+
+
+def _pitch(m: Mission) -> float:
+    """A mission's gimbal pitch (its photos share one)."""
+    return next(it.gimbal_pitch_deg for it in m.items if it.kind is ItemKind.PHOTO)
+
+
+def _box_with_roof() -> object:
+    return make_scene([(box(0, 0, 24, 14), 0.0, 9.0)], [(tree(-6, 7), 0.0, 6.0)], name="box-roof", roof=True)
+
+
+def test_consecutive_photos_of_a_layer_are_at_most_one_view_window_apart() -> None:
+    """Along every level wall layer's path, no two consecutive photos are farther apart (arc length)
+    than the spacing that keeps the required overlap, plus one candidate step. K-coverage alone
+    put them ~11 m apart on such a box."""
+    scene = _box_with_roof()
+    details = plan_details(scene)  # type: ignore[arg-type]
+    spacing = window_spacing_m(scene.camera, scene.plan.distance_m)  # type: ignore[attr-defined]
+    checked = 0
+    for mid, wp in details.walls.items():
+        if wp.layer.gimbal_pitch_deg < -30.0:  # the bridge ring: its own, wider spacing
+            continue
+        s = np.sort([it.s_m for it in wp.legs.items if it.photo])
+        total = float(closed_arclength(wp.safe.points)[-1])
+        gaps = np.diff(np.concatenate([s, [s[0] + total]]))
+        assert gaps.max() <= spacing + 2.0 * scene.plan.path_sampling_m + 1e-6, (mid, gaps.max(), spacing)  # type: ignore[attr-defined]
+        checked += 1
+    assert checked >= 2
+
+
+def test_a_bridge_layer_looks_down_over_the_roof_edge() -> None:
+    scene = _box_with_roof()
+    survey = plan_details(scene).survey  # type: ignore[arg-type]
+    bridges = [m for m in survey.missions if m.kind is MissionKind.WALL and _pitch(m) <= -40.0]
+    assert bridges, [_pitch(m) for m in survey.missions]
+    assert all(m.altitude_m > 9.0 + scene.plan.min_clearance_m for m in bridges)  # type: ignore[attr-defined]
+
+
+def test_the_view_graph_joins_roof_and_walls_and_a_plan_without_bridges_splits() -> None:
+    """One component with the bridge ring; the same survey without it falls into walls and roof
+    (the failure the reconstruction check measured), which the graph must show."""
+    scene = load_scene(BOX_SITE)
+    survey = plan_details(scene).survey
+    graph = survey_viewgraph(survey, scene)
+    assert len(graph.components) == 1
+    assert len(graph.components[0]) == len(survey.photo_ids)
+    assert not graph.bridges and not graph.articulation
+    without = survey.model_copy(
+        update={"missions": [m for m in survey.missions if m.kind is MissionKind.ROOF or _pitch(m) > -40.0]}
+    )
+    split = survey_viewgraph(without, scene)
+    assert len(split.components) >= 2
+    roof_nodes = {i for i, m in enumerate(split.missions) if m.startswith("roof")}
+    assert any(set(c) == roof_nodes for c in split.components)
+
+
+def test_photos_far_apart_on_one_wall_are_separate_models() -> None:
+    """Two neighbouring photos of a layer and one half the loop away: the far one shares no surface
+    with them, so the graph has two components; every edge weight is a share in (0, 1]."""
+    scene = make_scene([(box(0, 0, 20, 12), 0.0, 9.0)], name="three", roof=False)
+    survey = plan_details(scene).survey
+    wall = survey.missions[0]
+    photos = [it for it in wall.items if it.kind is ItemKind.PHOTO]
+    lone = wall.model_copy(update={"items": [photos[0], photos[1], photos[len(photos) // 2]]})
+    graph = survey_viewgraph(survey.model_copy(update={"missions": [lone]}), scene)
+    assert len(graph.ids) == 3
+    assert sorted(len(c) for c in graph.components) == [1, 2]
+    assert [(a, b) for a, b, _ in graph.edges] == [(0, 1)]
+    assert graph.bridges == ((0, 1),)  # the one pair joining its model: its loss splits it
+    for _, _, w in graph.edges:
+        assert 0.0 < w <= 1.0
+
+
+def test_plan_writes_viewgraph_json(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    run = subprocess.run(
+        [sys.executable, "-m", "archcapture", "plan", str(BOX_SITE), "-o", str(out), "--no-progress", "--report", "fast"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert run.returncode == 0, run.stderr
+    data = json.loads((out / "viewgraph.json").read_text())
+    survey = Survey.model_validate_json((out / "survey.json").read_text())
+    assert len(data["nodes"]) == len(survey.photo_ids)
+    ids = {n["id"] for n in data["nodes"]}
+    assert len(ids) == len(data["nodes"])
+    for n in data["nodes"]:
+        assert n["id"].startswith(n["mission"] + "/") and len(n["position"]) == 3
+    for e in data["edges"]:
+        assert 0 <= e["a"] < len(data["nodes"]) and 0 <= e["b"] < len(data["nodes"]) and math.isfinite(e["weight"])
+    assert sorted(i for c in data["components"] for i in c) == list(range(len(data["nodes"])))
+    assert data["bridges"] == [] or all(len(b) == 2 for b in data["bridges"])
+    assert isinstance(data["articulation"], list)
+    assert "Predicted view graph" in (out / "report.md").read_text()
