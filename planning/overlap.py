@@ -27,8 +27,8 @@ from planning.visibility import Candidates
 
 __all__ = ["FRONT_OVERLAP", "MAX_TURN_DEG", "WINDOW_HEADING_DEG", "view_windows", "window_spacing_m"]
 
-FRONT_OVERLAP = 0.4  # share of the frame's width on the wall two consecutive photos must share
-MAX_TURN_DEG = 30.0  # most the direction to the wall may turn between two consecutive photos
+FRONT_OVERLAP = 0.7  # share of the frame's width on the wall two consecutive photos must share (box: 0.4 gave 2 models, 0.7 one; docs/planning.md)
+MAX_TURN_DEG = 20.0  # most the direction to the wall may turn between two consecutive photos
 WINDOW_HEADING_DEG = 10.0  # only candidates this close to facing the wall square on fill a window
 
 

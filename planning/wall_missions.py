@@ -7,6 +7,7 @@ sees less than free space could, the layer is flown in free space (``planning.fr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -17,6 +18,7 @@ from shapely.geometry.base import BaseGeometry
 from missions.model import MissionKind
 from planning.altitudes import BRIDGE_NOTE, Layer, vertical_clearance_m
 from planning.boundary import building_at
+from planning.chain import joined_selection
 from planning.fmm import ClearanceGrid
 from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tours
 from planning.geometry import FloatArray, closed_line
@@ -95,7 +97,7 @@ def _select(
         window_spacing_m(ctx.scene.camera, plan.distance_m / max(math.cos(math.radians(ctx.layer.gimbal_pitch_deg)), 0.5)),
         path_length_m if closed else None,
     )
-    return solve(
+    sel = solve(
         plan.solver,
         vis,
         plan.k,
@@ -107,6 +109,21 @@ def _select(
         time_limit_s=plan.time_limit_s,
         windows=windows,
     )
+    return _joined(sel, vis, cands)
+
+
+def _joined(sel: Selection, vis: np.ndarray, cands: Candidates) -> Selection:
+    """The selection with the photos that join its predicted view graph (``planning.chain``)."""
+    chosen, added, left = joined_selection(vis, cands.headings, sel.chosen)
+    notes = list(sel.notes)
+    dropped = len(sel.chosen) + added - len(chosen)
+    if added > 0:
+        notes.append(f"{added} photo(s) added to join the layer's photos into one chain")
+    if dropped > 0:
+        notes.append(f"{dropped} photo(s) no other photo can match left out (they could not join the model)")
+    if left > 1:
+        notes.append(f"the layer's photos are predicted to match in {left} separate groups (no pose joins them)")
+    return dataclasses.replace(sel, chosen=chosen, notes=tuple(notes))
 
 
 def _served(vis: np.ndarray, k: int) -> int:

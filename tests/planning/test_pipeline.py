@@ -20,6 +20,7 @@ from missions.safety import check_flight
 from missions.split import split_survey
 from planning import plan_details, plan_survey
 from planning.evaluate import baseline_photos, evaluate_photos, evaluate_survey
+from planning.viewgraph import survey_viewgraph
 
 ROOT = Path(__file__).resolve().parents[2]
 # one building per site; the district tile (many buildings) has its own tests in tests/district
@@ -92,7 +93,10 @@ def test_coverage_and_photo_bars_under_the_independent_check(scene_fn) -> None:
     ours = evaluate_survey(survey, scene)
     base = evaluate_photos(scene, baseline_photos(scene))
     assert ours.fraction(scene.plan.k) >= 0.99
-    assert ours.photo_count <= 0.8 * base.photo_count
+    # the view windows keep 70 % frontal overlap (one model, docs/planning.md): no longer fewer
+    # photos at any price, but never more than a ring every footprint-width share at the same layers
+    assert ours.photo_count <= base.photo_count
+    assert len(survey_viewgraph(survey, scene).components) == 1
 
 
 def test_paper_visibility_model_is_lenient_and_worse_in_3d() -> None:

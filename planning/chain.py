@@ -1,0 +1,133 @@
+"""Joining a layer's photos into one chain that Structure from Motion can match.
+
+The view windows (``planning.overlap``) keep consecutive photos of a ring close enough to share
+surface, but where an obstacle or a neighbour blinds a stretch of the path no window asks for a
+photo there, and the photos either side of it (or a photo alone in a gap between two trees) share
+nothing with the rest: COLMAP then makes them a model of their own, or drops them. After the
+solver has chosen, this joins the chosen photos' predicted view graph: each component but the
+largest gets the shortest chain of candidates (one, or a few in a row) that matches it to the
+rest, until one component is left or no chain of up to ``MAX_PATH`` candidates reaches; a group
+of fewer than ``MIN_GROUP`` photos that still stands apart is dropped (it cannot join the model).
+
+Two poses are taken to match by the rule of ``planning.viewgraph`` (which predicts the survey's
+graph from the same quantities): they see at least ``MIN_SHARED_FRACTION`` of the patches the
+smaller of the two sees in common (and at least ``MIN_SHARED_PATCHES``), and their headings differ
+by at most ``MAX_TURN_DEG``. The layer's patches are only the rows it answers for (a dozen or so
+per photo), so the survey graph's absolute count of shared samples does not apply here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from scipy.sparse.csgraph import connected_components
+
+from planning.viewgraph import MAX_EDGE_ANGLE_DEG, MIN_SHARED_FRACTION
+
+__all__ = ["MAX_JOINS", "joined_selection", "matchable"]
+
+MIN_SHARED_PATCHES = 2  # a single patch in common is an accident of the grid, not overlap
+MAX_TURN_DEG = MAX_EDGE_ANGLE_DEG
+MAX_JOINS = 64  # a safety bound on the photos added to one layer
+MIN_GROUP = 3  # a group of fewer photos than this that nothing joins is not flown
+MAX_PATH = 4  # the longest chain of added photos that joins one component to the rest
+
+BoolMatrix = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
+
+
+def matchable(vis: BoolMatrix, headings: npt.NDArray[np.float64], a: IntArray, b: IntArray) -> BoolMatrix:
+    """Which pairs of candidate poses (rows ``a`` x columns ``b``) are predicted to match."""
+    va, vb = vis[a].astype(np.float32), vis[b].astype(np.float32)
+    shared = va @ vb.T
+    seen = np.minimum.outer(va.sum(axis=1), vb.sum(axis=1))
+    turn = np.abs(np.angle(np.exp(1j * (headings[a][:, None] - headings[b][None, :]))))
+    return np.asarray(
+        (shared >= MIN_SHARED_PATCHES)
+        & (shared >= MIN_SHARED_FRACTION * np.maximum(seen, 1.0))
+        & (turn <= math.radians(MAX_TURN_DEG) + 1e-9),
+        dtype=bool,
+    )
+
+
+def _components(links: BoolMatrix) -> IntArray:
+    """The component label of every chosen pose."""
+    _, labels = connected_components(links, directed=False)
+    return np.asarray(labels, dtype=np.int64)
+
+
+def _path_out(
+    vis: BoolMatrix, headings: npt.NDArray[np.float64], pool: IntArray, inside: IntArray, outside: IntArray
+) -> list[int]:
+    """The fewest pool candidates (a breadth-first search through predicted matches, at most
+    ``MAX_PATH`` long) that lead from the photos ``inside`` one component to a photo ``outside`` it;
+    empty when none does."""
+    parent: dict[int, int] = {}
+    frontier = inside
+    free = pool.copy()
+    for _ in range(MAX_PATH):
+        if not len(free) or not len(frontier):
+            return []
+        hit = matchable(vis, headings, free, frontier)
+        reached = np.flatnonzero(hit.any(axis=1))
+        if not len(reached):
+            return []
+        for r in reached:
+            parent[int(free[r])] = int(frontier[int(np.argmax(hit[r]))])
+        nodes = free[reached]
+        done = matchable(vis, headings, nodes, outside).any(axis=1)
+        if done.any():
+            node = int(nodes[int(np.argmax(done))])
+            path = [node]
+            while parent.get(path[-1]) in parent:
+                path.append(parent[path[-1]])
+            return path
+        free = np.delete(free, reached)
+        frontier = nodes
+    return []
+
+
+def joined_selection(
+    vis: BoolMatrix, headings: npt.NDArray[np.float64], chosen: IntArray
+) -> tuple[IntArray, int, int]:
+    """``chosen`` plus the candidates that join its predicted view graph; also how many were added
+    and how many components are left (1: one model to expect from this layer).
+
+    Each component but the largest, smallest first, is joined to the rest by the shortest chain of
+    candidates that match one another (``_path_out``)."""
+    chosen = np.unique(np.asarray(chosen, dtype=np.int64))
+    if len(chosen) < 2:
+        return chosen, 0, len(chosen)
+    added = 0
+    for _ in range(len(chosen)):
+        labels = _components(matchable(vis, headings, chosen, chosen))
+        sizes = np.bincount(labels)
+        if len(sizes) == 1 or added >= MAX_JOINS:
+            break
+        pool = np.setdiff1d(np.flatnonzero(vis.any(axis=1)), chosen)
+        path: list[int] = []
+        for comp in np.argsort(sizes, kind="stable")[:-1]:
+            path = _path_out(vis, headings, pool, chosen[labels == comp], chosen[labels != comp])
+            if path:
+                break
+        if not path:
+            break
+        chosen = np.unique(np.append(chosen, path))
+        added += len(path)
+    return _without_strays(vis, headings, chosen, added)
+
+
+def _without_strays(
+    vis: BoolMatrix, headings: npt.NDArray[np.float64], chosen: IntArray, added: int
+) -> tuple[IntArray, int, int]:
+    """``chosen`` less the groups of fewer than ``MIN_GROUP`` photos still apart from the largest:
+    a photo nothing matches (typically one taken for a single patch only it can see) never joins
+    the model, so flying it buys nothing. The largest group always stays."""
+    labels = _components(matchable(vis, headings, chosen, chosen))
+    sizes = np.bincount(labels)
+    keep = (sizes[labels] >= MIN_GROUP) | (labels == int(np.argmax(sizes)))
+    chosen = chosen[keep]
+    left = int(_components(matchable(vis, headings, chosen, chosen)).max()) + 1 if len(chosen) else 0
+    return chosen, added, left
