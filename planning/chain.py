@@ -28,7 +28,8 @@ from planning.viewgraph import MAX_EDGE_ANGLE_DEG, MIN_SHARED_FRACTION
 
 __all__ = ["MAX_JOINS", "joined_selection", "matchable"]
 
-MIN_SHARED_PATCHES = 2  # a single patch in common is an accident of the grid, not overlap
+MIN_SHARED_PATCHES = 4  # a layer answers for a few rows: a photo sees a dozen of its patches, 4 in common is a third
+# of them (the survey's view graph asks 12 one-metre samples of the whole frame, planning.viewgraph)
 MAX_TURN_DEG = MAX_EDGE_ANGLE_DEG
 MAX_JOINS = 64  # a safety bound on the photos added to one layer
 MIN_GROUP = 3  # a group of fewer photos than this that nothing joins is not flown
