@@ -6,8 +6,9 @@ photo there, and the photos either side of it (or a photo alone in a gap between
 nothing with the rest: COLMAP then makes them a model of their own, or drops them. After the
 solver has chosen, this joins the chosen photos' predicted view graph: each component but the
 largest gets the shortest chain of candidates (one, or a few in a row) that matches it to the
-rest, until one component is left or no chain of up to ``MAX_PATH`` candidates reaches; a group
-of fewer than ``MIN_GROUP`` photos that still stands apart is dropped (it cannot join the model).
+rest, until one component is left or no chain of up to ``MAX_PATH`` candidates reaches. A photo
+still apart is kept (it may be the only one to see a patch, say deep in a narrow gap, and SfM may
+still register it) and the layer's notes say how many groups are left.
 
 Two poses are taken to match by the rule of ``planning.viewgraph`` (which predicts the survey's
 graph from the same quantities): they see at least ``MIN_SHARED_FRACTION`` of the patches the
@@ -32,7 +33,6 @@ MIN_SHARED_PATCHES = 4  # a layer answers for a few rows: a photo sees a dozen o
 # of them (the survey's view graph asks 12 one-metre samples of the whole frame, planning.viewgraph)
 MAX_TURN_DEG = MAX_EDGE_ANGLE_DEG
 MAX_JOINS = 64  # a safety bound on the photos added to one layer
-MIN_GROUP = 3  # a group of fewer photos than this that nothing joins is not flown
 MAX_PATH = 4  # the longest chain of added photos that joins one component to the rest
 
 BoolMatrix = npt.NDArray[np.bool_]
@@ -117,18 +117,5 @@ def joined_selection(
             break
         chosen = np.unique(np.append(chosen, path))
         added += len(path)
-    return _without_strays(vis, headings, chosen, added)
-
-
-def _without_strays(
-    vis: BoolMatrix, headings: npt.NDArray[np.float64], chosen: IntArray, added: int
-) -> tuple[IntArray, int, int]:
-    """``chosen`` less the groups of fewer than ``MIN_GROUP`` photos still apart from the largest:
-    a photo nothing matches (typically one taken for a single patch only it can see) never joins
-    the model, so flying it buys nothing. The largest group always stays."""
-    labels = _components(matchable(vis, headings, chosen, chosen))
-    sizes = np.bincount(labels)
-    keep = (sizes[labels] >= MIN_GROUP) | (labels == int(np.argmax(sizes)))
-    chosen = chosen[keep]
-    left = int(_components(matchable(vis, headings, chosen, chosen)).max()) + 1 if len(chosen) else 0
+    left = int(_components(matchable(vis, headings, chosen, chosen)).max()) + 1
     return chosen, added, left

@@ -109,18 +109,16 @@ def _select(
         time_limit_s=plan.time_limit_s,
         windows=windows,
     )
-    return _joined(sel, vis, cands)
+    # the fixed-N solvers keep the paper's N (and ignore the windows): nothing is added to them
+    return _joined(sel, vis, cands) if plan.solver == "min-photos" else sel
 
 
 def _joined(sel: Selection, vis: np.ndarray, cands: Candidates) -> Selection:
     """The selection with the photos that join its predicted view graph (``planning.chain``)."""
     chosen, added, left = joined_selection(vis, cands.headings, sel.chosen)
     notes = list(sel.notes)
-    dropped = len(sel.chosen) + added - len(chosen)
-    if added > 0:
+    if added:
         notes.append(f"{added} photo(s) added to join the layer's photos into one chain")
-    if dropped > 0:
-        notes.append(f"{dropped} photo(s) no other photo can match left out (they could not join the model)")
     if left > 1:
         notes.append(f"the layer's photos are predicted to match in {left} separate groups (no pose joins them)")
     return dataclasses.replace(sel, chosen=chosen, notes=tuple(notes))
