@@ -121,8 +121,10 @@ class PlanSettings(_Frozen):
 
     k: int = Field(default=3, ge=1, le=10, description="views required of every wall patch")
     distance_m: float = Field(default=8.0, gt=1.0, le=100.0, description="flight distance from the wall")
-    vertical_overlap: float = Field(
-        default=0.6, ge=0.0, lt=0.95, description="share of the image height neighbouring layers share (Pix4D: >= 60 % side overlap on facades)"
+    vertical_overlap: float = Field(default=0.7, ge=0.0, lt=0.95)
+    for_reconstruction: bool = Field(
+        default=False,
+        description="plan for one SfM model (view windows, bridge rings, joined chains; docs/planning.md); opt-in",
     )
     max_view_angle_deg: float = Field(default=30.0, ge=0.0, le=89.0, description="heading freedom from path normal")
     max_incidence_deg: float = Field(default=70.0, gt=0.0, lt=90.0)

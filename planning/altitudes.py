@@ -43,6 +43,8 @@ ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
 MAX_UP_PITCH_DEG = 30.0
 MAX_DOWN_PITCH_DEG = -60.0
 PITCH_DEADBAND_M = 0.5  # no gimbal pitch when the rows to cover are centred within this
+RECONSTRUCTION_VERTICAL_OVERLAP = 0.6  # band layers of a plan for reconstruction (Pix4D's facade side overlap;
+# the box at 0.7: three wall rings 1.3 m apart, more photos than the uniform survey; docs/planning.md)
 EDGE_DEPTH_FACTOR = 0.8  # the top and bottom rows must fit the frame at this fraction of the wall distance
 
 
@@ -143,6 +145,8 @@ def band_layers(
     tan_v = math.tan(math.radians(scene.camera.vfov_deg) / 2.0)
     half_eff = EDGE_DEPTH_FACTOR * r * tan_v
     overlap = plan.vertical_overlap if vertical_overlap is None else vertical_overlap
+    if plan.for_reconstruction:  # each layer a full chain at 70 % frontal overlap: 60 % between layers
+        overlap = min(overlap, RECONSTRUCTION_VERTICAL_OVERLAP)
     step = max(2.0 * r * tan_v * (1.0 - overlap), 0.25)
     a_min = layer_floor_m(scene) if lo < scene.base_m + 0.5 else lo + vertical_clearance_m(scene) + 0.5
     row = min(plan.patch_size_m, hi - lo) / 2.0

@@ -143,7 +143,7 @@ def layer_visibility(ctx: LayerContext, cands: Candidates, patches: Patches) -> 
     # their height (a target given as a mesh only keeps its outline: conservative)
     by_height = heights is not None and _looks_down(layer) and bool(ctx.scene.levels)
     walls = shapely.Polygon() if by_height else ctx.walls
-    vis = visibility_matrix(
+    return visibility_matrix(
         cands,
         patches,
         shapely.union_all([walls, occluders]),
@@ -157,23 +157,6 @@ def layer_visibility(ctx: LayerContext, cands: Candidates, patches: Patches) -> 
         dz_up_m=layer.dz_up_m,
         heights=heights,
     )
-    vis[~_photo_clear(ctx, cands)] = False
-    return vis
-
-
-def _photo_clear(ctx: LayerContext, cands: Candidates) -> np.ndarray:
-    """Which candidate poses stand ``min_clearance_m + gps_error_m`` clear of everything at the layer.
-
-    Legs may thread a narrow gap at ``min_clearance_m`` (the vehicle passes through), but a photo is
-    a stop where the estimate drifts for seconds: a photo 2.5 m from a wall came within 1.7 m of it
-    in a drift flight (2 m of GNSS error, tests/missions/test_cityjson.py). Such poses see nothing."""
-    plan = ctx.scene.plan
-    hazards = ctx.omap.hazards
-    if hazards.is_empty or not len(cands):
-        return np.ones(len(cands), bool)
-    xy = cands.positions[cands.pos_index]
-    distance = shapely.distance(shapely.points(xy), hazards)
-    return np.asarray(distance >= plan.min_clearance_m + plan.gps_error_m - 1e-6, dtype=bool)
 
 
 def _height_occluder(ctx: LayerContext, patches: Patches, down: float | FloatArray) -> HeightOccluder | None:

@@ -1,7 +1,7 @@
 """The obstacle map at one mission altitude (Sharma et al. 2019, sec. 4.3), read off the site model.
 
-Everything standing within the vertical clearance (``min_clearance_m + gps_error_m``) above the
-altitude, or reaching up to as far below it (``planning.sitemodel``: the declared obstacles, the
+Everything standing within the vertical clearance above the altitude, or reaching up to
+``min_clearance_m + VERTICAL_ERROR_M`` below it (``planning.sitemodel``: the declared obstacles, the
 reconnaissance mesh's cells, and the terrain within ``min_clearance_m`` below), is split in two roles:
 
 * *obstacles*, kept the GPS margin from (dilated by twice the GPS error for planning) and
@@ -24,12 +24,11 @@ from planning.boundary import clearance_building_at
 from planning.geometry import EMPTY, as_polygons
 from planning.scene import Scene
 
-__all__ = ["TERRAIN_MARGIN_M", "ObstacleMap", "obstacle_map"]
+__all__ = ["TERRAIN_MARGIN_M", "VERTICAL_ERROR_M", "ObstacleMap", "obstacle_map"]
 
 TERRAIN_MARGIN_M = 0.1  # terrain counts from min clearance plus this below the altitude
-# Below the altitude the same margin as above: the height error is not the barometer's 0.5 m alone.
-# On PX4 SITL photos were up to 1.3-1.7 m off vertically (docs/px4.md), the simulator's GNSS drift
-# has a vertical part, and a photo 2.5 m over a lower roof came within 1.1 m of it in a drift flight.
+VERTICAL_ERROR_M = 0.5  # height error (barometer and EKF): what lies lower than min clearance plus
+# this below the altitude is flown over; the GPS error is horizontal and widens the plan view only
 
 
 @dataclass(frozen=True)
@@ -57,7 +56,7 @@ def _polygons(geom: BaseGeometry) -> BaseGeometry:
 def obstacle_map(scene: Scene, altitude: float, vertical_clearance: float) -> ObstacleMap:
     """Build the obstacle map at ``altitude`` (local z)."""
     model = scene.site_model
-    below = vertical_clearance
+    below = min(vertical_clearance, scene.plan.min_clearance_m + VERTICAL_ERROR_M)
     lo, hi = altitude - below, altitude + vertical_clearance
     terrain_lo = altitude - scene.plan.min_clearance_m - TERRAIN_MARGIN_M
     declared: list[BaseGeometry] = []

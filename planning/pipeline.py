@@ -134,7 +134,8 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
                 f"{added} extra gap mission(s) photograph the walls there"
             )
     if plan.roof:
-        planned += bridges(scene, bands, takeoff, notes)
+        if scene.plan.for_reconstruction:
+            planned += bridges(scene, bands, takeoff, notes)
     planned, empty = _with_photos(planned)
     if empty:
         notes.append(f"{empty} wall mission(s) that would take no photo left out (nothing there to see)")

@@ -90,12 +90,19 @@ def _select(
     (``planning.overlap``) so that neighbours overlap enough to match."""
     plan = ctx.scene.plan
     n_head = len(cands.headings) // max(len(cands.positions), 1)
-    windows = view_windows(
-        cands,
-        targets,
-        vis.any(axis=1),
-        window_spacing_m(ctx.scene.camera, plan.distance_m / max(math.cos(math.radians(ctx.layer.gimbal_pitch_deg)), 0.5)),
-        path_length_m if closed else None,
+    windows = (
+        view_windows(
+            cands,
+            targets,
+            vis.any(axis=1),
+            window_spacing_m(
+                ctx.scene.camera,
+                plan.distance_m / max(math.cos(math.radians(ctx.layer.gimbal_pitch_deg)), 0.5),
+            ),
+            path_length_m if closed else None,
+        )
+        if plan.for_reconstruction
+        else []
     )
     sel = solve(
         plan.solver,
@@ -110,7 +117,7 @@ def _select(
         windows=windows,
     )
     # the fixed-N solvers keep the paper's N (and ignore the windows): nothing is added to them
-    return _joined(sel, vis, cands) if plan.solver == "min-photos" else sel
+    return _joined(sel, vis, cands) if plan.for_reconstruction and plan.solver == "min-photos" else sel
 
 
 def _joined(sel: Selection, vis: np.ndarray, cands: Candidates) -> Selection:

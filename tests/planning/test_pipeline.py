@@ -93,8 +93,20 @@ def test_coverage_and_photo_bars_under_the_independent_check(scene_fn) -> None:
     ours = evaluate_survey(survey, scene)
     base = evaluate_photos(scene, baseline_photos(scene))
     assert ours.fraction(scene.plan.k) >= 0.99
-    # the view windows keep 70 % frontal overlap (one model, docs/planning.md): no longer fewer
-    # photos at any price, but never more than a ring every footprint-width share at the same layers
+    assert ours.photo_count <= 0.8 * base.photo_count
+
+
+@pytest.mark.parametrize("scene_fn", [l_scene, u_scene, setback_scene, neighbour_scene])
+def test_a_plan_for_reconstruction_keeps_coverage_and_is_one_model(scene_fn) -> None:
+    """``for_reconstruction``: the view windows keep 70 % frontal overlap and the chains are joined
+    (docs/planning.md), so no longer fewer photos at any price, but never more than the evenly
+    spaced ring at the same layers, K-coverage kept, and one model to expect."""
+    scene = scene_fn(for_reconstruction=True)
+    survey = plan_survey(scene)
+    _assert_contract(survey)
+    ours = evaluate_survey(survey, scene)
+    base = evaluate_photos(scene, baseline_photos(scene))
+    assert ours.fraction(scene.plan.k) >= 0.99
     assert ours.photo_count <= base.photo_count
     # one model to expect: at most a stray photo or two apart (one that alone sees a patch deep in
     # a gap), never a group of its own

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import subprocess
@@ -28,7 +30,7 @@ def _pitch(m: Mission) -> float:
 
 
 def _box_with_roof() -> object:
-    return make_scene([(box(0, 0, 24, 14), 0.0, 9.0)], [(tree(-6, 7), 0.0, 6.0)], name="box-roof", roof=True)
+    return make_scene([(box(0, 0, 24, 14), 0.0, 9.0)], [(tree(-6, 7), 0.0, 6.0)], name="box-roof", roof=True, for_reconstruction=True)
 
 
 def test_consecutive_photos_of_a_layer_are_at_most_one_view_window_apart() -> None:
@@ -61,7 +63,8 @@ def test_a_bridge_layer_looks_down_over_the_roof_edge() -> None:
 def test_the_view_graph_joins_roof_and_walls_and_a_plan_without_bridges_splits() -> None:
     """One component with the bridge ring; the same survey without it falls into walls and roof
     (the failure the reconstruction check measured), which the graph must show."""
-    scene = load_scene(BOX_SITE)
+    plain = load_scene(BOX_SITE)
+    scene = dataclasses.replace(plain, plan=plain.plan.model_copy(update={"for_reconstruction": True}))
     survey = plan_details(scene).survey
     graph = survey_viewgraph(survey, scene)
     assert len(graph.components) == 1
@@ -116,3 +119,11 @@ def test_plan_writes_viewgraph_json(tmp_path: Path) -> None:
     assert data["bridges"] == [] or all(len(b) == 2 for b in data["bridges"])
     assert isinstance(data["articulation"], list)
     assert "Predicted view graph" in (out / "report.md").read_text()
+
+
+def test_the_default_plan_of_the_box_is_predicted_to_split() -> None:
+    """The plan without ``for_reconstruction`` (K-coverage alone) splits into walls and roof: the two
+    models the reconstruction benchmark measured (33 + 16 photos), which the graph must predict."""
+    scene = load_scene(BOX_SITE)
+    graph = survey_viewgraph(plan_details(scene).survey, scene)
+    assert len(graph.components) >= 2
