@@ -10,6 +10,8 @@ pycolmap and measures them with ``reconstruction.reconstruct_poses``, the code b
 error, GNSS-like priors, sun and sensor noise; ``--ideal``: the old exact check):
 
 * ``archcapture``: the planner's survey (``planning.pipeline.plan_survey``);
+* ``reconstruction``: the same with ``plan.for_reconstruction`` (view windows, bridge rings,
+  joined chains);
 * ``uniform``: what practitioners fly, built from the site file alone (``baselines.uniform_survey``:
   level orbit layers at the site's distance and vertical overlap, a photo every 10 deg / 75 %
   frontal overlap, a 45 deg orbit over the roof edge, a nadir roof grid at 75/60, unflyable
@@ -27,6 +29,7 @@ With ``--json`` one JSON object is printed; ``--out`` writes it to a file (after
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
@@ -64,7 +67,7 @@ SITES: dict[str, Callable[[Path], Path]] = {
     "denhaag-3dbag-row": lambda _tmp: EXAMPLES / "denhaag-3dbag-row/site.yaml",  # crowded DSM
     "helsinki-lasipalatsi-dsm": lambda _tmp: EXAMPLES / "helsinki-lasipalatsi-dsm/site.yaml",  # crowded DSM
 }
-PLANS = ("archcapture", "uniform", "nadir")
+PLANS = ("archcapture", "reconstruction", "uniform", "nadir")
 PRIORS = ("mapper", "none")
 THRESHOLDS_M = (0.05, 0.1, 0.2, 0.5)  # UrbanScene3D-style completeness thresholds (issue 18)
 SFM_SEED = 0  # pycolmap's random seed
@@ -72,10 +75,14 @@ CHECK_SEED = 0  # the check's seed: textures, execution error, GNSS error of the
 
 
 # ----------------------------------------------------------------------------- the plans
-def archcapture_poses(site: Path) -> tuple[list[PhotoPose], float]:
-    """The planner's photos in flying order, and the seconds it took to plan them."""
+def archcapture_poses(site: Path, *, for_reconstruction: bool = False) -> tuple[list[PhotoPose], float]:
+    """The planner's photos in flying order, and the seconds it took to plan them
+    (``for_reconstruction``: the opt-in plan for one model, docs/planning.md)."""
     t0 = time.perf_counter()
-    survey = plan_survey(load_scene(site))
+    scene = load_scene(site)
+    if for_reconstruction:
+        scene = dataclasses.replace(scene, plan=scene.plan.model_copy(update={"for_reconstruction": True}))
+    survey = plan_survey(scene)
     return recon.survey_poses(survey), time.perf_counter() - t0
 
 
@@ -83,8 +90,8 @@ def plan_poses(site: Path, geo: SiteGeometry, plans: tuple[str, ...]) -> dict[st
     """Every plan's photos, with its flight time estimate and (baselines) the photos dropped."""
     out: dict[str, dict[str, Any]] = {}
     for plan in plans:
-        if plan == "archcapture":
-            poses, seconds = archcapture_poses(site)
+        if plan in ("archcapture", "reconstruction"):
+            poses, seconds = archcapture_poses(site, for_reconstruction=plan == "reconstruction")
             extra: dict[str, Any] = {"plan_s": round(seconds, 1)}
         else:
             baseline: Baseline = uniform_survey(geo) if plan == "uniform" else nadir_survey(geo)
@@ -207,23 +214,28 @@ def summary(results: dict[str, Any]) -> str:
     """Issue 18's Done-when, site by site: archcapture against the uniform survey."""
     lines = []
     for site, plans in results.items():
-        if "archcapture" not in plans or "uniform" not in plans:
-            continue
-        a, u = plans["archcapture"], plans["uniform"]
-        for priors in a["runs"]:
-            if priors not in u["runs"]:
-                continue
-            ra, ru = a["runs"][priors], u["runs"][priors]
-            wall = (ra.get("wall_0.2") or 0) - (ru.get("wall_0.2") or 0)
-            roof = (ra.get("roof_0.2") or 0) - (ru.get("roof_0.2") or 0)
-            lines.append(
-                f"{site} (priors {priors}): photos {100 * a['photos'] / max(1, u['photos']):.0f} % of "
-                f"uniform "
-                f"(goal <= 60), flight {100 * a['flight_s'] / max(1, u['flight_s']):.0f} % (goal <= 70), "
-                f"models {ra['models']} vs {ru['models']} (goal 1), wall at 0.2 m {100 * wall:+.1f} pts, "
-                f"roof {100 * roof:+.1f} pts (goal >= -1)"
-            )
+        for ours in ("archcapture", "reconstruction"):
+            if ours in plans and "uniform" in plans:
+                lines += _goals(site, ours, plans[ours], plans["uniform"])
     return "\n".join(lines)
+
+
+def _goals(site: str, ours: str, a: dict[str, Any], u: dict[str, Any]) -> list[str]:
+    """One plan's Done-when lines against the uniform survey, per priors mode."""
+    lines = []
+    for priors in a["runs"]:
+        if priors not in u["runs"]:
+            continue
+        ra, ru = a["runs"][priors], u["runs"][priors]
+        wall = (ra.get("wall_0.2") or 0) - (ru.get("wall_0.2") or 0)
+        roof = (ra.get("roof_0.2") or 0) - (ru.get("roof_0.2") or 0)
+        lines.append(
+            f"{site} {ours} (priors {priors}): photos {100 * a['photos'] / max(1, u['photos']):.0f} % of "
+            f"uniform (goal <= 60), flight {100 * a['flight_s'] / max(1, u['flight_s']):.0f} % (goal <= 70), "
+            f"models {ra['models']} vs {ru['models']} (goal 1), wall at 0.2 m {100 * wall:+.1f} pts, "
+            f"roof {100 * roof:+.1f} pts (goal >= -1)"
+        )
+    return lines
 
 
 def pictures(results: dict[str, Any], img: Path, sites_tmp: Path) -> list[Path]:
@@ -236,7 +248,7 @@ def pictures(results: dict[str, Any], img: Path, sites_tmp: Path) -> list[Path]:
 
     img.mkdir(parents=True, exist_ok=True)
     written = []
-    colours = {"archcapture": "tab:red", "uniform": "tab:blue", "nadir": "tab:green"}
+    colours = {"archcapture": "tab:red", "reconstruction": "tab:purple", "uniform": "tab:blue", "nadir": "tab:green"}
     for site, plans in results.items():
         geo = read_site(SITES[site](sites_tmp))
         fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.5))
