@@ -20,6 +20,7 @@ from missions.safety import check_flight
 from missions.split import split_survey
 from planning import plan_details, plan_survey
 from planning.evaluate import baseline_photos, evaluate_photos, evaluate_survey
+from planning.viewgraph import survey_viewgraph
 
 ROOT = Path(__file__).resolve().parents[2]
 # one building per site; the district tile (many buildings) has its own tests in tests/district
@@ -95,6 +96,25 @@ def test_coverage_and_photo_bars_under_the_independent_check(scene_fn) -> None:
     assert ours.photo_count <= 0.8 * base.photo_count
 
 
+@pytest.mark.parametrize("scene_fn", [l_scene, u_scene, setback_scene, neighbour_scene])
+def test_a_plan_for_reconstruction_keeps_coverage_and_is_one_model(scene_fn) -> None:
+    """``for_reconstruction``: the view windows keep 70 % frontal overlap and the chains are joined
+    (docs/planning.md), so no longer fewer photos at any price, but never more than the evenly
+    spaced ring at the same layers, K-coverage kept, and one model to expect."""
+    scene = scene_fn(for_reconstruction=True)
+    survey = plan_survey(scene)
+    _assert_contract(survey)
+    ours = evaluate_survey(survey, scene)
+    base = evaluate_photos(scene, baseline_photos(scene))
+    assert ours.fraction(scene.plan.k) >= 0.99
+    assert ours.photo_count <= base.photo_count
+    # one model to expect: at most a stray photo or two apart (one that alone sees a patch deep in
+    # a gap), never a group of its own
+    components = survey_viewgraph(survey, scene).components
+    assert len(components[0]) >= 0.98 * ours.photo_count
+    assert all(len(c) < 3 for c in components[1:]), [len(c) for c in components]
+
+
 def test_paper_visibility_model_is_lenient_and_worse_in_3d() -> None:
     scene = l_scene(visibility_model="paper")
     survey = plan_survey(scene)
@@ -145,7 +165,9 @@ def test_takeoff_is_outside_the_offset_paths_and_clear() -> None:
 
 
 def test_transits_inserted_where_a_leg_cuts_an_obstacle() -> None:
-    survey = plan_survey(neighbour_scene())
+    # few photos per layer (fixed N), so that legs are long enough to cut the neighbour's corner:
+    # the default solver's view windows keep consecutive photos too close for any leg to cut it
+    survey = plan_survey(neighbour_scene(solver="greedy", photos_per_mission=8))
     assert any(it.kind is ItemKind.TRANSIT for m in survey.missions for it in m.items)
 
 
