@@ -32,15 +32,15 @@ import asyncio
 import logging
 import time
 
+from executor.flight_captures import CaptureSteps
+from executor.flight_handover import HandOverSteps
+from executor.flight_resume import ResumeSteps
+from executor.flight_state import _AIRBORNE, RECOVER_WAIT_S, FlightOptions, Inputs, Phase, select_phase
 from executor.flight_upload import UploadSteps
 from executor.flight_watch import WatchSteps
-from executor.flight_captures import CaptureSteps
-from executor.flight_resume import ResumeSteps
-from executor.flight_handover import HandOverSteps
-from executor.flight_state import _AIRBORNE, RECOVER_WAIT_S, FlightOptions, Inputs, Phase, select_phase
 from executor.link import PxMode
-from missions.mavlink_items import RawItem
 from missions.errors import FlightError
+from missions.mavlink_items import RawItem
 
 __all__ = ["FlightOptions", "FlightRunner", "Inputs", "Phase", "select_phase"]
 

@@ -5,23 +5,21 @@ A part of :class:`executor.flight.FlightRunner` (its state: :class:`executor.fli
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import dataclasses
-import logging
 import math
 import time
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from enum import StrEnum
 from pathlib import PurePosixPath
 from typing import Literal
 
-from executor.abort import gimbal_state_before, remainder_items, safe_home_items
-from executor.altitude import align_home_altitude, planned_amsl_m
-from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo, photo_slots
-from executor.capture_accounting import GapTracker
-from executor.control import Hub
+from executor.abort import gimbal_state_before, remainder_items
+from executor.altitude import planned_amsl_m
+from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo
+from executor.flight_state import (
+    RECOVER_WAIT_S,
+    FlightState,
+    _PhotoWatch,
+)
 from executor.geotags import (
     angle_diff_deg,
     capture_fields,
@@ -30,43 +28,10 @@ from executor.geotags import (
     planned_error,
     quaternion_to_euler_deg,
 )
-from executor.journal import Journal
-from executor.link import Capture, Link, PxMode, Reached, Snapshot
-from executor.mavsdk_log import EXPECTED_REFUSALS
-from executor.messages import Progress
-from executor.precision import CaptureGate, PoseTolerance, planned_holds, wire_holds
-from executor.preflight import check_vehicle_limits, read_vehicle_limits, run_preflight
-from executor.timing import leg_time_s, remaining_time_s
-from executor.upload import upload_verified
-from executor.watchdog import StallWatch
-from missions.errors import FlightError
-from missions.geodesy import distance_m
+from executor.link import Capture, PxMode, Reached, Snapshot
 from missions.geotag import Geotag
 from missions.mavlink_items import Command as Cmd
-from missions.mavlink_items import RawItem, flight_items
-from missions.model import Flight, Survey
-
-
-
-
-from executor.flight_state import (
-    Phase,
-    Inputs,
-    select_phase,
-    FlightOptions,
-    _PhotoWatch,
-    _Track,
-    _SAME_POSE_M,
-    _MISSION_ACTIVE,
-    _MISSION_COMPLETE,
-    _GATES,
-    _AIRBORNE,
-    POSITION_RATE_HZ,
-    RECOVER_WAIT_S,
-    UNEXPECTED_LIMIT,
-    FlightState,
-    log,
-)
+from missions.mavlink_items import RawItem
 
 __all__ = ["CaptureSteps"]
 

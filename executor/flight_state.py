@@ -4,50 +4,20 @@ options, and :class:`FlightState` (everything the phase modules read and write).
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-import dataclasses
 import logging
-import math
-import time
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from enum import StrEnum
-from pathlib import PurePosixPath
 from typing import Literal
 
-from executor.abort import gimbal_state_before, remainder_items, safe_home_items
-from executor.altitude import align_home_altitude, planned_amsl_m
-from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo, photo_slots
+from executor.attribution import PhotoSlot, photo_slots
 from executor.capture_accounting import GapTracker
 from executor.control import Hub
-from executor.geotags import (
-    angle_diff_deg,
-    capture_fields,
-    image_top_heading_deg,
-    local_position,
-    planned_error,
-    quaternion_to_euler_deg,
-)
 from executor.journal import Journal
-from executor.link import Capture, Link, PxMode, Reached, Snapshot
-from executor.mavsdk_log import EXPECTED_REFUSALS
-from executor.messages import Progress
-from executor.precision import CaptureGate, PoseTolerance, planned_holds, wire_holds
-from executor.preflight import check_vehicle_limits, read_vehicle_limits, run_preflight
-from executor.timing import leg_time_s, remaining_time_s
-from executor.upload import upload_verified
+from executor.link import Link, PxMode
+from executor.precision import CaptureGate, PoseTolerance, planned_holds
 from executor.watchdog import StallWatch
-from missions.errors import FlightError
-from missions.geodesy import distance_m
-from missions.geotag import Geotag
-from missions.mavlink_items import Command as Cmd
 from missions.mavlink_items import RawItem, flight_items
 from missions.model import Flight, Survey
-
-
-
-
 
 __all__ = ["FlightOptions", "FlightState", "Inputs", "Phase", "select_phase"]
 
