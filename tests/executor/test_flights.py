@@ -478,7 +478,7 @@ def test_kill9_resume_accounts_for_every_camera_image_and_dataset_ties_every_fil
     reported position it carries), no index twice; camera_images.csv lists every index the camera
     used exactly once; and 'archcapture dataset' on a card numbered its own way ties every photo to
     the file the camera wrote at that photo."""
-    survey = make_survey(levels=(6.0, 10.0), flight_time_s=250.0)
+    survey = make_survey(levels=(6.0, 10.0), flight_time_s=400.0)  # precise capture waits for the pose: 250 s ran flat under drift
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     # 5x: a restarted executor (2-6 s on a loaded machine) still finds the vehicle in the air
