@@ -1,6 +1,13 @@
-"""Match the card's image files to the run's geotags: by the camera's file name, else by capture time.
+"""Match the card's image files to the run's geotags: by the camera's file name, by the camera's image
+index, else by capture time.
 
-Per flight, in this order:
+First, over the whole run, **by image index**: a geotag carries the camera's own image index
+(``CAMERA_IMAGE_CAPTURED.image_index``, counted on by the camera across batteries and executor
+restarts), and a camera numbers its files in the same order (``IMG_0042.JPG``). The one offset
+between file number and index that most geotags agree on (at least :data:`MIN_INDEX_MATCHES`, and
+more than half of them) ties each such geotag to its file, whatever the executor did in between
+(a kill -9 and resume, captures recovered by index, a photo taken twice: its extra file stays an
+*extra*). Then, for the geotags left, per flight, in this order:
 
 1. **By name.** When the camera reported its file name (``CAMERA_IMAGE_CAPTURED.file_url``,
    which a MAVLink camera sends), the geotag carries it. If any geotag of the flight finds its
@@ -22,6 +29,8 @@ No image is ever paired with two geotags, nor two images with one geotag.
 
 from __future__ import annotations
 
+import re
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
@@ -50,6 +59,8 @@ FloatArray = npt.NDArray[np.float64]
 MAX_CANDIDATES = 200  # offsets tried per flight
 RESIDUAL_STEP = 0.25  # of the tolerance: residuals closer than this are a tie
 MIN_TIME_MATCHES = 3  # an offset agreed by fewer geotags than this (or all of them) is not trusted
+MIN_INDEX_MATCHES = 3  # the same for the file-number offset of the image-index matching
+_FILE_NUMBER = re.compile(r"(\d+)$")
 TOLERANCE_SHARE = 0.45  # of the median gap between photos
 TOLERANCE_RANGE_S = (0.5, 2.0)  # EXIF without sub-seconds is off by up to 1 s
 
@@ -60,7 +71,7 @@ class Match:
 
     tag: Geotag
     image: CardImage
-    method: str  # "file_url" or "time"
+    method: str  # "file_url", "image_index" or "time"
     residual_s: float | None  # geotag time - (image time + offset), time matches only
 
 
@@ -69,7 +80,7 @@ class FlightClock:
     """How one flight was matched, and the camera clock's offset it was solved with."""
 
     flight: int
-    method: str  # "file_url", "time" or "none"
+    method: str  # "file_url", "image_index", "time" or "none"
     geotags: int
     matched: int
     offset_s: float | None  # add to the camera clock to get UTC
@@ -179,6 +190,49 @@ def _by_name(
     return matches, missing, clock
 
 
+def file_number(image: CardImage) -> int | None:
+    """The number a camera gave the file (``IMG_0042.JPG`` -> 42), None without one."""
+    found = _FILE_NUMBER.search(image.path.stem)
+    return int(found.group(1)) if found else None
+
+
+def _by_index(
+    tags: Sequence[Geotag], images: Sequence[CardImage], used: set[str]
+) -> tuple[list[Match], set[int]] | None:
+    """Index matches over the whole run (see the module docstring); None when no offset is trusted.
+
+    >>> from pathlib import Path
+    >>> from missions.geotag import Geotag
+    >>> tag = lambda n, i: Geotag(photo_id=f"p{n}", image_number=n, file_name="-", named_by_camera=False, image_index=i, flight=1,
+    ...     utc="2026-01-01T00:00:00Z", latitude_deg=0, longitude_deg=0, altitude_amsl_m=0,
+    ...     relative_altitude_m=0, camera_yaw_deg=0, camera_pitch_deg=0, camera_roll_deg=0)
+    >>> cards = [CardImage(Path(f"DSC{k:05d}.JPG"), f"DSC{k:05d}.JPG", None) for k in range(100, 106)]
+    >>> found, _ = _by_index([tag(1, 0), tag(2, 1), tag(3, 3), tag(4, 4)], cards, set())  # index 2: an extra
+    >>> [(m.tag.photo_id, m.image.name) for m in found]
+    [('p1', 'DSC00100.JPG'), ('p2', 'DSC00101.JPG'), ('p3', 'DSC00103.JPG'), ('p4', 'DSC00104.JPG')]
+    """
+    indexed = [t for t in tags if t.image_index is not None and not t.camera_named]
+    numbered = {n: img for img in images if img.name not in used and (n := file_number(img)) is not None}
+    if not indexed or not numbered:
+        return None
+    votes = Counter(n - t.image_index for t in indexed for n in numbered if n - t.image_index >= 0)  # type: ignore[operator]
+    if not votes:
+        return None
+    offset, agreed = votes.most_common(1)[0]
+    if agreed < min(MIN_INDEX_MATCHES, len(indexed)) or 2 * agreed <= len(indexed):
+        return None
+    matches = []
+    tied: set[int] = set()
+    for tag in indexed:
+        image = numbered.get(tag.image_index + offset)  # type: ignore[operator]
+        if image is None or image.name in used:
+            continue
+        used.add(image.name)
+        tied.add(id(tag))
+        matches.append(Match(tag, image, "image_index", None))
+    return matches, tied
+
+
 def _by_time(
     flight: int, tags: list[Geotag], pool: list[CardImage], reference_s: float | None
 ) -> tuple[list[Match], list[Geotag], FlightClock]:
@@ -209,8 +263,18 @@ def match_images(tags: Sequence[Geotag], images: Sequence[CardImage]) -> MatchRe
     missing: list[Geotag] = []
     clocks: dict[int, FlightClock] = {}
     by_time: dict[int, list[Geotag]] = {}
+    indexed = _by_index(tags, images, used)
+    tied: set[int] = set()
+    if indexed is not None:
+        matches, tied = indexed
+        for flight in sorted({m.tag.flight for m in matches}):
+            n = sum(1 for m in matches if m.tag.flight == flight)
+            total = sum(1 for t in tags if t.flight == flight)
+            clocks[flight] = FlightClock(flight, "image_index", total, n, None, None, None)
     for flight in sorted({t.flight for t in tags}):
-        flight_tags = [t for t in tags if t.flight == flight]
+        flight_tags = [t for t in tags if t.flight == flight and id(t) not in tied]
+        if not flight_tags:
+            continue
         named = _by_name(flight, flight_tags, unique, used)
         if named is None:
             by_time[flight] = flight_tags

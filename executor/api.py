@@ -137,6 +137,9 @@ async def run_survey(
     auto_continue: bool = False,
     on_swap: SwapCallback | None = None,
     camera_miss: Literal["retake", "record"] = "retake",
+    on_stop: Literal["continue", "hold", "return"] = "continue",
+    on_failure: Literal["return", "hold"] = "return",
+    precise_capture: bool = False,
     command_token: str | None = None,
     control_socket: str | Path | None = None,
     console: bool = True,
@@ -156,7 +159,9 @@ async def run_survey(
     else:
         survey = load_survey(Path(survey_path))
     setup_logging(log_level, run_dir)
-    opts = options or FlightOptions(camera_miss=camera_miss, auto_resume=auto_continue)
+    opts = options or FlightOptions(
+        camera_miss=camera_miss, auto_resume=auto_continue, on_failure=on_failure, precise_capture=precise_capture
+    )
     hub = Hub(token=command_token)
     # The journal exists before anything is sent to the vehicle, so --resume always finds it.
     runner = SurveyRunner(
@@ -169,6 +174,7 @@ async def run_survey(
         on_swap=on_swap,
         options=opts,
         swap_timeout_s=swap_timeout_s,
+        on_stop=on_stop,
     )
     try:
         async with _session(

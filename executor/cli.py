@@ -45,6 +45,22 @@ def _common(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="continue after each battery swap without waiting for an operator",
     )
+    parser.add_argument(
+        "--on-stop",
+        choices=["continue", "hold", "return"],
+        help="SIGTERM/Ctrl-C with the vehicle in the air: let it fly the mission on (default), hold, or return",
+    )
+    parser.add_argument(
+        "--on-failure",
+        choices=["return", "hold"],
+        help="an error in the air: fly the safe way home (default) or hold and wait for the operator",
+    )
+    parser.add_argument(
+        "--precise-capture",
+        action="store_true",
+        default=None,
+        help="shoot when the vehicle's estimate is at the planned pose, not when PX4's hold ends",
+    )
     parser.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     parser.add_argument(
         "-v", "--verbose", action="store_true", help="show libmavsdk's debug lines too (--log-level debug)"
@@ -61,6 +77,9 @@ def _settings(args: argparse.Namespace, **extra: object) -> ExecutorSettings:
         control_socket=args.control_socket,
         camera_miss=args.camera_miss,
         auto_continue=args.auto_continue,
+        on_stop=getattr(args, "on_stop", None),
+        on_failure=getattr(args, "on_failure", None),
+        precise_capture=getattr(args, "precise_capture", None),
         log_level="debug" if getattr(args, "verbose", False) else args.log_level,
         **extra,
     )
@@ -105,6 +124,9 @@ def _fly(args: argparse.Namespace) -> int:
             vehicle_id=settings.vehicle_id,
             auto_continue=settings.auto_continue,
             camera_miss=settings.camera_miss,
+            on_stop=settings.on_stop,
+            on_failure=settings.on_failure,
+            precise_capture=settings.precise_capture,
             command_token=settings.command_token,
             control_socket=settings.control_socket,
             log_level=settings.log_level,

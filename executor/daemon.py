@@ -112,8 +112,12 @@ class Daemon:
                     resume=resume,
                     auto_continue=self.settings.auto_continue,
                     options=FlightOptions(
-                        camera_miss=self.settings.camera_miss, auto_resume=self.settings.auto_continue
+                        camera_miss=self.settings.camera_miss,
+                        auto_resume=self.settings.auto_continue,
+                        on_failure=self.settings.on_failure,
+                        precise_capture=self.settings.precise_capture,
                     ),
+                    on_stop=self.settings.on_stop,
                 )
                 assert session.link is not None
                 try:

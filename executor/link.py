@@ -108,6 +108,16 @@ class Snapshot:
     absolute_altitude_m: float = math.nan
     relative_altitude_m: float = math.nan
     heading_deg: float = math.nan
+    ground_speed_m_s: float = math.nan  # horizontal
+    climb_rate_m_s: float = math.nan
+    north_m_s: float = math.nan  # the estimate's velocity (predicting where the shutter will find it)
+    east_m_s: float = math.nan
+    position_t: float = 0.0  # when the last global position arrived (monotonic)
+    # The vehicle's clock (time_boot_ms of its gimbal status): waits the vehicle must keep to (a
+    # photo's hold) are measured in its time, which a fast-time simulator runs faster than ours.
+    boot_s: float = math.nan
+    boot_t: float = 0.0  # when boot_s arrived (monotonic)
+    clock_rate: float = 1.0  # vehicle seconds per executor second, measured
     battery_remaining: float = math.nan
     gimbal_pitch_deg: float = math.nan
     gimbal_yaw_deg: float = math.nan
@@ -193,6 +203,7 @@ class Link:
         # Captures and reached items in ONE queue: their order is what maps a photo to its pose.
         self.events: asyncio.Queue[Capture | Reached] = asyncio.Queue()
         self.stale_reached = -1
+        self._capture_component: int | None = None  # the component that sent a capture asked for
         # The last STATUSTEXT saying a command or mode switch was refused (PX4 acks some first).
         self.last_rejection: tuple[float, str] = (0.0, "")
         self.status_texts: asyncio.Queue[str] = asyncio.Queue(maxsize=200)
@@ -200,6 +211,7 @@ class Link:
         self._link_ever_lost = False
         # What the vehicle reports about its limits (read once by the preflight).
         self.vehicle_limits: Any = None
+        self._clock_ref: tuple[float, float] | None = None  # (monotonic, vehicle seconds) of the first sample
         self.link_events: list[tuple[float, str]] = []
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -250,6 +262,9 @@ class Link:
             "executor.link.statustext": lambda: self._direct("STATUSTEXT", self._on_statustext),
             "executor.link.position": lambda: self._follow(
                 self.telemetry.subscribe_position, self._on_position
+            ),
+            "executor.link.velocity": lambda: self._follow(
+                self.telemetry.subscribe_velocity_ned, self._on_velocity
             ),
             "executor.link.heading": lambda: self._follow(self.telemetry.subscribe_heading, self._on_heading),
             "executor.link.battery": lambda: self._follow(self.telemetry.subscribe_battery, self._on_battery),
@@ -342,6 +357,10 @@ class Link:
         )
 
     def _on_gimbal(self, f: dict[str, Any], sysid: int, compid: int) -> None:
+        # The vehicle's clock rides on the gimbal status (5 Hz on PX4 with a gimbal): a direct
+        # subscription to GLOBAL_POSITION_INT would take that message from MAVSDK's telemetry
+        # plugin (position and heading then go stale).
+        self._on_clock(f, sysid, compid)
         q = f.get("q")
         if not isinstance(q, list) or len(q) != 4 or not all(isinstance(v, int | float) for v in q):
             return
@@ -366,6 +385,31 @@ class Link:
             longitude_deg=p.longitude_deg,
             absolute_altitude_m=p.absolute_altitude_m,
             relative_altitude_m=p.relative_altitude_m,
+            position_t=time.monotonic(),
+        )
+
+    def _on_clock(self, f: dict[str, Any], sysid: int, compid: int) -> None:
+        boot = f.get("time_boot_ms")
+        if not isinstance(boot, int | float):
+            return
+        now, boot_s = time.monotonic(), float(boot) / 1000.0
+        if self._clock_ref is None or boot_s < self._clock_ref[1]:  # first sample, or a reboot
+            self._clock_ref = (now, boot_s)
+        t0, b0 = self._clock_ref
+        rate = (boot_s - b0) / (now - t0) if now - t0 > 2.0 else self.snapshot.clock_rate
+        self._update(boot_s=boot_s, boot_t=now, clock_rate=max(0.1, rate))
+
+    def vehicle_time_s(self) -> float:
+        """The vehicle's clock now (NaN before its first position)."""
+        snap = self.snapshot
+        return snap.boot_s + (time.monotonic() - snap.boot_t) * snap.clock_rate
+
+    def _on_velocity(self, v: Any) -> None:
+        self._update(
+            ground_speed_m_s=math.hypot(float(v.north_m_s), float(v.east_m_s)),
+            climb_rate_m_s=-float(v.down_m_s),
+            north_m_s=float(v.north_m_s),
+            east_m_s=float(v.east_m_s),
         )
 
     def _on_heading(self, h: Any) -> None:
@@ -455,16 +499,72 @@ class Link:
         except (ValueError, TypeError, AttributeError):
             return -1
 
+    async def set_mission_current_once(self, seq: int) -> None:
+        """MISSION_SET_CURRENT for ``seq``, sent once, no wait: PX4 1.17 handles only this message
+        (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp), and MAVSDK's
+        own set_current_mission_item waits for a MISSION_CURRENT naming ``seq``, which never comes
+        when PX4 is past it at once (a capture item: it shoots and goes on)."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
+
+        fields = {"target_system": 1, "target_component": 1, "seq": int(seq)}
+        message = MavlinkMessage(
+            message_name="MISSION_SET_CURRENT",
+            system_id=0,
+            component_id=0,
+            target_system_id=1,
+            target_component_id=1,
+            fields_json=json.dumps(fields),
+        )
+        await self.call(f"set mission current {seq}", lambda: self.direct.send_message(message), timeout_s=2.0)
+
+    async def send_command_int(
+        self, command: int, params: list[float], lat_deg: float, lon_deg: float, alt_m: float, frame: int = 5
+    ) -> int:
+        """Send a COMMAND_INT (positions as degE7, no float32 rounding) and return its MAV_RESULT; frame 5
+        (MAV_FRAME_GLOBAL_INT, altitude AMSL) is the only one PX4 accepts."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
+
+        fields: dict[str, Any] = {
+            "target_system": 1,
+            "target_component": 1,
+            "frame": frame,
+            "command": command,
+            "current": 0,
+            "autocontinue": 0,
+            "x": int(round(lat_deg * 1e7)),
+            "y": int(round(lon_deg * 1e7)),
+            "z": alt_m,
+        }
+        for i, value in enumerate((params + [0.0] * 4)[:4], start=1):
+            fields[f"param{i}"] = value
+        message = MavlinkMessage(
+            message_name="COMMAND_INT",
+            system_id=0,
+            component_id=0,
+            target_system_id=1,
+            target_component_id=1,
+            fields_json=json.dumps(fields),
+        )
+        ack = await self.call(f"command {command}", lambda: self.direct.send_command(message))
+        try:
+            return int(json.loads(ack.fields_json).get("result", -1))
+        except (ValueError, TypeError, AttributeError):
+            return -1
+
     async def request_capture(self, index: int) -> bool:
         """Ask for CAMERA_IMAGE_CAPTURED of one image index again (MAV_CMD_REQUEST_MESSAGE, param2 =
         index): the autopilot's camera first, then a MAVLink camera. True if one accepted; the
         message itself arrives on :attr:`events` like a live capture."""
-        for component in (1, 100):
+        # Once a component has sent a record, it is the camera: its refusal means "no such image"
+        # (asking the other one would only wait out its time-out while the vehicle flies on).
+        components = (self._capture_component,) if self._capture_component is not None else (1, 100)
+        for component in components:
             try:
                 answer = await self.send_command_long(
                     512, [263.0, float(index)], target_component=component, timeout_s=3.0
                 )
                 if answer == 0:
+                    self._capture_component = component
                     return True
             except FlightError:
                 continue

@@ -23,7 +23,7 @@ from pydantic import BaseModel
 
 from executor.control import Hub
 from executor.link import Snapshot
-from executor.messages import Progress, Status, Telemetry, topic
+from executor.messages import Progress, Status, Telemetry, topic, utc_now
 from executor.settings import MqttBroker
 
 __all__ = ["MqttBridge"]
@@ -214,6 +214,9 @@ class MqttBridge:
                 while not self._out.empty():
                     name, payload, retain = self._out.get_nowait()
                     await client.publish(name, payload, qos=1, retain=retain)
-                offline = self._status.model_copy(update={"state": "offline", "phase": self.hub.phase})
+                # the time of going offline, not of the last status (a hand-over is dated by it)
+                offline = self._status.model_copy(
+                    update={"state": "offline", "phase": self.hub.phase, "utc": utc_now()}
+                )
                 await client.publish(self._topic("status"), offline.model_dump_json(), qos=1, retain=True)
         raise _Stopped

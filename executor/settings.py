@@ -81,6 +81,11 @@ class ExecutorSettings(BaseSettings):
     runs_dir: Path = Path("runs")
     control_socket: Path | None = None
     camera_miss: Literal["retake", "record"] = "retake"
+    # SIGTERM/Ctrl-C with the vehicle flying: leave the autopilot flying the mission ("continue"),
+    # make it hold where it is, or send it home; any other failure in the air: home or hold.
+    on_stop: Literal["continue", "hold", "return"] = "continue"
+    on_failure: Literal["return", "hold"] = "return"
+    precise_capture: bool = False  # shoot when the vehicle is at the pose (executor.precision)
     auto_continue: bool = False
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     connect_timeout_s: float = Field(default=60.0, gt=0)

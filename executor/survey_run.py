@@ -18,18 +18,22 @@ import shutil
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 from mavsdk.plugins.mission_raw import MissionItem as MavItem
 
+from executor.capture_accounting import write_camera_images
 from executor.control import Hub
 from executor.flight import FlightOptions, FlightRunner, Phase
 from executor.geotags import export_all
 from executor.journal import Journal
 from executor.link import Link, PxMode
 from executor.messages import Status
+from executor.precision import with_pose_wait
 from executor.preflight import flight_battery_need
 from executor.upload import items_match, to_mavsdk
 from missions.errors import ArchcaptureError, FlightError, SurveyFileError
+from missions.io import save_survey
 from missions.mavlink_items import RawItem, flight_items
 from missions.model import Flight, Survey
 
@@ -42,6 +46,7 @@ SwapCallback = Callable[[int, float], Awaitable[bool] | bool]
 # A flight that ends without a new geotag or miss (say the battery check turned it home at
 # once) would be split and flown again identically: after this many, stop instead of looping.
 MAX_FLIGHTS_WITHOUT_PROGRESS = 2
+STOP_ACTION_S = 4.0  # what --on-stop does must be done within this (SIGTERM exits within 5 s)
 
 
 def load_survey(path: Path) -> Survey:
@@ -116,26 +121,33 @@ class SurveyRunner:
         max_attempts: int = 3,
         swap_timeout_s: float | None = None,
         battery_wait_s: float = 600.0,
+        on_stop: Literal["continue", "hold", "return"] = "continue",
     ) -> None:
         if max_attempts < 1:
             raise ValueError("max_attempts must be >= 1")
-        self.survey = survey
+        self.options = options or FlightOptions()
+        # Flights are split and timed with the wait for the pose in every photo's hold (the journal
+        # keeps the survey as planned).
+        self.survey = with_pose_wait(survey, self.options) if self.options.precise_capture else survey
         self.run_dir = run_dir
         self.hub = hub
         self.auto_continue = auto_continue
         self.on_swap = on_swap
-        self.options = options or FlightOptions()
         self.give_up_after = 1 if self.options.camera_miss == "record" else max_attempts
         self.swap_timeout_s = swap_timeout_s
         self.battery_wait_s = battery_wait_s
         self._aborted = False
+        self.on_stop = on_stop
+        self._runner: FlightRunner | None = None  # the flight in progress, if any
         if resume:
             self.journal = Journal.open(run_dir)
         else:
             self.journal = Journal.create(
                 run_dir, survey_json=survey.model_dump_json(), survey_name=survey.name
             )
-            (run_dir / "survey.json").write_text(survey.model_dump_json(indent=1), encoding="utf-8")
+            # missions' writer: the site file stays relative to the run's folder, so a run moved or
+            # read from another directory still finds its site.
+            save_survey(survey, run_dir / "survey.json")
             if survey_path is not None and survey_path.parent.joinpath("plans").is_dir():
                 shutil.copytree(survey_path.parent / "plans", run_dir / "plans", dirs_exist_ok=True)
         self.hub.listen(self._journal_listener)
@@ -213,11 +225,34 @@ class SurveyRunner:
             self._handed_over(link, exc.one_line())
             raise
         except asyncio.CancelledError:  # SIGTERM, Ctrl-C: the operator stops the executor
-            self._handed_over(link, "the executor was stopped")
+            done = await self._stop_vehicle(link)
+            self._handed_over(link, f"the executor was stopped{done}")
             raise
         finally:
             outputs = export_all(self.journal.geotags(), self.run_dir)
+            outputs["camera_images.csv"] = write_camera_images(self.journal, self.run_dir)
         return self._summary(outputs)
+
+    async def _stop_vehicle(self, link: Link) -> str:
+        """``on_stop`` for a vehicle in the air: leave it flying the mission, make it hold, or send
+        it home (the safe way home uploaded, PX4's RTL if that cannot be done within seconds).
+        Bounded: a stop never waits long. Returns what was done, for the hand-over line."""
+        snap = link.snapshot
+        if self.on_stop == "continue" or not (snap.armed and snap.in_air) or not snap.link_alive():
+            return ""
+        try:
+            async with asyncio.timeout(STOP_ACTION_S):
+                if self.on_stop == "hold":
+                    await link.call("hold", link.mission.pause_mission)
+                    return "; the vehicle was told to HOLD where it is"
+                if self._runner is not None and await self._runner.start_safe_home():
+                    return "; the vehicle was sent the safe way home"
+                await link.call("return to launch", link.action.return_to_launch)
+                return "; the vehicle was told to return (autopilot RTL)"
+        except (FlightError, TimeoutError) as exc:
+            why = exc.message if isinstance(exc, FlightError) else f"no answer within {STOP_ACTION_S:.0f} s"
+            return f"; telling it to {self.on_stop} failed ({why})"
+        return ""
 
     def _handed_over(self, link: Link, why: str) -> None:
         """Never leave an armed vehicle without saying so: it is handed over, explicitly."""
@@ -261,11 +296,16 @@ class SurveyRunner:
             or battery >= flight_battery_need(flight, self.survey)
         )
 
-    async def _fly(
-        self, link: Link, flight: Flight, *, attach: tuple[int, list[RawItem], Phase] | None = None
-    ) -> str:
-        raw = attach[1] if attach else self._raw(flight)
-        runner = FlightRunner(
+    def _make_runner(
+        self,
+        link: Link,
+        flight: Flight,
+        raw: list[RawItem],
+        *,
+        number: int | None = None,
+        attach_phase: Phase | None = None,
+    ) -> FlightRunner:
+        return FlightRunner(
             link=link,
             journal=self.journal,
             hub=self.hub,
@@ -273,11 +313,19 @@ class SurveyRunner:
             flight=flight,
             raw=raw,
             options=self.options,
-            number=attach[0] if attach else None,
-            attach_phase=attach[2] if attach else None,
+            number=number,
+            attach_phase=attach_phase,
             flights_total=getattr(self, "_flights_total", None),
         )
+
+    async def _fly(
+        self, link: Link, flight: Flight, *, attach: tuple[int, list[RawItem], Phase] | None = None
+    ) -> str:
+        raw = attach[1] if attach else self._raw(flight)
+        number, phase = (attach[0], attach[2]) if attach else (None, None)
+        runner = self._make_runner(link, flight, raw, number=number, attach_phase=phase)
         self._status(runner.phase.value)
+        self._runner = runner
         try:
             outcome = await runner.run()
         except FlightError:
@@ -347,6 +395,10 @@ class SurveyRunner:
         await asyncio.sleep(1.5)  # let armed/in-air/mode telemetry arrive
         snap = link.snapshot
         if not (snap.armed or snap.in_air):
+            if uploads:
+                last = [RawItem.model_validate(d) for d in uploads[-1]]
+                flight = Flight.model_validate_json(flight_json)
+                await self._make_runner(link, flight, last, number=number).recover_on_ground()
             self.journal.end_flight(number, "interrupted")
             self.journal.record_event("resume", {"flight": number, "vehicle": "on the ground"})
             return

@@ -20,8 +20,10 @@ class Geotag(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     photo_id: str
-    image_number: int
+    image_number: int  # the journal's running number (unique per run)
     file_name: str
+    # the camera's own image index (CAMERA_IMAGE_CAPTURED.image_index, 0-based); None when unknown
+    image_index: int | None = None
     # file_name is the one the camera reported (CAMERA_IMAGE_CAPTURED.file_url); None in a journal
     # written before the field existed
     named_by_camera: bool | None = None
@@ -40,10 +42,12 @@ class Geotag(BaseModel):
     planned_latitude_deg: float | None = None
     planned_longitude_deg: float | None = None
     planned_relative_altitude_m: float | None = None
+    planned_altitude_amsl_m: float | None = None  # the plan's frame: take-off AMSL + relative
     planned_heading_deg: float | None = None
     planned_gimbal_pitch_deg: float | None = None
     error_horizontal_m: float | None = None
-    error_vertical_m: float | None = None
+    error_vertical_m: float | None = None  # AMSL: altitude_amsl_m - planned_altitude_amsl_m
+    error_3d_m: float | None = None
     error_heading_deg: float | None = None
     error_gimbal_pitch_deg: float | None = None
     x_m: float | None = None

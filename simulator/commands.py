@@ -104,6 +104,7 @@ def _fin(x: float) -> bool:
 
 
 MAX_ALT_OFFSET_M = 10000.0
+MAX_HOME_SHIFT_M = 100.0  # a DO_SET_HOME altitude this far from the estimate is refused
 
 
 def _valid_latlon(lat: float, lon: float) -> bool:
@@ -258,7 +259,7 @@ class CommandHandler:
             return [TEMP_REJECTED]
         p = list(cmd.p)
         if cmd.is_int and cmd.frame in (3, 6, 10, 11) and _fin(p[6]):
-            p[6] += v.home[2]  # relative altitude -> AMSL
+            p[6] += v.home_amsl_est  # relative altitude (above PX4's home) -> AMSL
         if not _valid_latlon(p[4], p[5]) or (_fin(p[6]) and abs(p[6] - v.home[2]) > MAX_ALT_OFFSET_M):
             return [DENIED]
         # PX4's navigator reads DO_REPOSITION param4 as radians (MAVSDK's goto_location sends radians).
@@ -285,7 +286,18 @@ class CommandHandler:
         return [ACCEPTED]
 
     def _set_home(self, cmd: Command) -> list[int]:
-        return [ACCEPTED] if cmd.p[0] >= 0.5 else [DENIED]
+        """DO_SET_HOME: param1 1 = here; else the given location. PX4 keeps a home set so (a
+        "manual" home) over the next arming. Only the altitude is modelled: RTL still heads for the
+        point the vehicle booted at, which the executor keeps as home anyway."""
+        v = self.vehicle
+        if cmd.p[0] >= 0.5:
+            v.set_home_altitude(v.reported_alt_amsl)
+            return [ACCEPTED]
+        alt = cmd.p[6]
+        if not _fin(alt) or abs(alt - v.reported_alt_amsl) > MAX_HOME_SHIFT_M:
+            return [DENIED]
+        v.set_home_altitude(alt)
+        return [ACCEPTED]
 
     def _reboot(self, cmd: Command) -> list[int]:
         self.vehicle.events.text(SEV_CRITICAL, "System does not support shutdown")

@@ -135,7 +135,7 @@ class MissionRunner:
 
     @staticmethod
     def _rel_alt_of(v: Vehicle, item: MissionItem) -> float:
-        return item.z if item.relative_alt else item.z - v.home[2]
+        return v.height_of(item.z, item.relative_alt)
 
     def _replay_gimbal(self, v: Vehicle, seq: int) -> None:
         """PX4 replays the last gimbal items before the resume point (mission_base.cpp cache)."""

@@ -281,7 +281,7 @@ class Telemetry:
         return mavlink.MAVLink_home_position_message(
             int(round(v.home[0] * 1e7)),
             int(round(v.home[1] * 1e7)),
-            int(v.home[2] * 1000),
+            int(v.home_amsl_est * 1000),
             0.0,
             0.0,
             0.0,

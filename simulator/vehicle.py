@@ -39,6 +39,11 @@ TAKEOFF_DETECT_ALT = 1.0
 SPOOLUP_S = 1.8  # armed on the ground before lifting off ("Takeoff detected" 1.8 s after arming)
 AUTO_ACC_FRACTION = 2.0 / 3  # jerk-limited auto trajectories average ~2/3 of MPC_ACC_HOR (15 m legs ~6-7 s)
 WIND_RESIDUAL = 0.1  # fraction of the mean wind the controller does not reject at once
+# PX4's velocity loop integrates the remaining error (MPC_XY_VEL_I_ACC): holding at a point, a steady
+# wind is rejected over a few seconds (gusts come and go faster than the integrator). Along a leg the
+# setpoint moves faster than the integrator settles, so there the wind still pushes (PX4's overshoot).
+VEL_INTEGRATOR_TAU_S = 4.0
+HOLDING_SPEED_M_S = 0.5  # below this desired speed the vehicle is stopping at / holding a point
 GUST_RESIDUAL = 0.3  # gusts are rejected less well than the steady wind
 
 
@@ -99,7 +104,15 @@ class Vehicle:
         # (tn, te) is where it truly is: the estimate minus the GNSS drift.
         self.tn = self.te = 0.0
         self.n, self.e = self.drift.value[0], self.drift.value[1]
-        self.d = 0.0
+        # Vertically the same: td is the true height below home, d the estimate PX4 flies by (the
+        # estimated altitude is the true one plus the drift's vertical part).
+        self.td = 0.0
+        self.d = -self.drift.value[2]
+        # PX4 sets home from its own altitude estimate (at boot, again at arming): mission items
+        # relative to home are flown relative to that estimate, not to the true ground.
+        self.home_amsl_est = home[2] + self.drift.value[2]
+        self.home_manual = False  # set by DO_SET_HOME: then arming keeps it
+        self.wind_i = (0.0, 0.0)  # the velocity integrator's share of the steady wind push
         self.vn = self.ve = self.vd = 0.0
         self.an = self.ae = self.ad = 0.0
         self.yaw_deg = 0.0
@@ -134,13 +147,34 @@ class Vehicle:
 
     @property
     def rel_alt(self) -> float:
-        """Metres above home."""
+        """Metres above the home ground as the estimator has it: what PX4 navigates by (targets
+        are in the same frame, see :meth:`height_of`)."""
         return -self.d
 
     @property
+    def true_rel_alt(self) -> float:
+        """Metres truly above the home ground."""
+        return -self.td
+
+    @property
     def alt_amsl(self) -> float:
-        """Metres above mean sea level."""
-        return self.home[2] - self.d
+        """True metres above mean sea level."""
+        return self.home[2] - self.td
+
+    @property
+    def home_offset_m(self) -> float:
+        """How far PX4's home altitude (its estimate when it was set) is above the true ground."""
+        return self.home_amsl_est - self.home[2]
+
+    def set_home_altitude(self, alt_amsl: float) -> None:
+        """DO_SET_HOME's altitude (kept over arming, as PX4 keeps a manually set home)."""
+        self.home_amsl_est = alt_amsl
+        self.home_manual = True
+        self.truth("home_set", home_amsl=alt_amsl)
+
+    def height_of(self, z: float, relative: bool) -> float:
+        """A mission altitude (above PX4's home, or AMSL) as a height in the estimator's frame."""
+        return z + self.home_offset_m if relative else z - self.home[2]
 
     def latlon(self) -> tuple[float, float]:
         """True latitude/longitude in degrees."""
@@ -152,18 +186,18 @@ class Vehicle:
 
     @property
     def reported_rel_alt(self) -> float:
-        """Height above home as reported (truth plus the vertical part of the drift)."""
-        return self.rel_alt + self.drift.value[2]
+        """Height above PX4's home as reported (the estimate, against the home estimate)."""
+        return self.reported_alt_amsl - self.home_amsl_est
 
     @property
     def reported_alt_amsl(self) -> float:
-        """Altitude AMSL as reported."""
-        return self.alt_amsl + self.drift.value[2]
+        """Altitude AMSL as reported (truth plus the vertical part of the drift)."""
+        return self.home[2] - self.d
 
     def ned_of(self, lat: float, lon: float, alt: float, relative: bool) -> tuple[float, float, float]:
         """NED of a global position (alt above home or AMSL)."""
         n, e = self.proj.project(lat, lon)
-        return n, e, -(alt if relative else alt - self.home[2])
+        return n, e, -self.height_of(alt, relative)
 
     def attitude(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) in radians, tilt from acceleration and drag as a multicopter leans."""
@@ -180,7 +214,7 @@ class Vehicle:
             return 1
         if self.sp is not None and self.sp.land:
             return 4
-        if self.rel_alt < TAKEOFF_DETECT_ALT and self.vd < -0.1:
+        if self.true_rel_alt < TAKEOFF_DETECT_ALT and self.vd < -0.1:
             return 3
         return 2
 
@@ -194,7 +228,7 @@ class Vehicle:
         """A truth-log record stamped with the true pose at this instant."""
         lat, lon = self.latlon()
         self.events.truth(
-            event, lat=lat, lon=lon, alt_amsl=self.alt_amsl, rel_alt=self.rel_alt, yaw=self.yaw_deg, **fields
+            event, lat=lat, lon=lon, alt_amsl=self.alt_amsl, rel_alt=self.true_rel_alt, yaw=self.yaw_deg, **fields
         )
 
     # -- arming ---------------------------------------------------------------------------------
@@ -215,6 +249,8 @@ class Vehicle:
         self.armed = True
         self.took_off = False
         self.armed_at = self.t
+        if not self.home_manual:
+            self.home_amsl_est = self.reported_alt_amsl  # PX4 sets home at arming
         self.battery.step(0.0, True, True)
         self.events.text(SEV_INFO, reason)
         self.truth("arm", reason=reason)
@@ -248,7 +284,10 @@ class Vehicle:
         self.armed = False
         self.landed = True
         self.tn = self.te = 0.0
-        self.d = 0.0
+        self.td = 0.0
+        self.d = -self.drift.value[2]
+        self.home_manual = False
+        self.home_amsl_est = self.reported_alt_amsl
         self.vn = self.ve = self.vd = 0.0
         self.an = self.ae = self.ad = 0.0
         self.touchdown_at = None
@@ -330,7 +369,7 @@ class Vehicle:
         if lat is not None and lon is not None:
             n, e = self.proj.project(lat, lon)
         if alt_amsl is not None:
-            d = -(alt_amsl - self.home[2])
+            d = -self.height_of(alt_amsl, relative=False)
         self.hold_point = (n, e, d, yaw if yaw_deg is None else yaw_deg)
         if speed is not None and speed > 0:
             self.cruise_m_s = speed
@@ -367,7 +406,7 @@ class Vehicle:
                 lat_deg=lat,
                 lon_deg=lon,
                 alt_amsl_m=self.alt_amsl,
-                rel_alt_m=self.rel_alt,
+                rel_alt_m=self.true_rel_alt,
                 yaw_deg=self.yaw_deg,
                 gimbal_pitch_deg=self.gimbal.pitch_deg,
                 gimbal_yaw_deg=self.gimbal.yaw_deg,
@@ -411,6 +450,7 @@ class Vehicle:
         n0, e0 = self.n, self.e
         self._integrate(dt)
         self.n, self.e = self.tn + self.drift.value[0], self.te + self.drift.value[1]
+        self.d = self.td - self.drift.value[2]
         moved = math.hypot(self.n - n0, self.e - e0)
         self.odometer_m += moved
         self.gimbal.step(dt, (self.n, self.e, self.d), self.yaw_deg)
@@ -512,13 +552,20 @@ class Vehicle:
         # Wind: the part the velocity loop does not reject pushes the vehicle off its track; the
         # position loop then leans into it, leaving a small steady offset as on a real multicopter,
         # and gusts shake it about that offset.
-        push_n = WIND_RESIDUAL * self.wind_ne[0] + GUST_RESIDUAL * self.gust_ne[0]
-        push_e = WIND_RESIDUAL * self.wind_ne[1] + GUST_RESIDUAL * self.gust_ne[1]
+        steady_n, steady_e = WIND_RESIDUAL * self.wind_ne[0], WIND_RESIDUAL * self.wind_ne[1]
+        k = min(1.0, dt / VEL_INTEGRATOR_TAU_S)
+        goal_n, goal_e = (steady_n, steady_e) if math.hypot(vn_des, ve_des) < HOLDING_SPEED_M_S else (0.0, 0.0)
+        self.wind_i = (
+            self.wind_i[0] + (goal_n - self.wind_i[0]) * k,
+            self.wind_i[1] + (goal_e - self.wind_i[1]) * k,
+        )
+        push_n = steady_n - self.wind_i[0] + GUST_RESIDUAL * self.gust_ne[0]
+        push_e = steady_e - self.wind_i[1] + GUST_RESIDUAL * self.gust_ne[1]
         self.tn += (self.vn + push_n) * dt
         self.te += (self.ve + push_e) * dt
-        self.d += self.vd * dt
-        if self.d > 0.0:
-            self.d = 0.0
+        self.td += self.vd * dt
+        if self.td > 0.0:
+            self.td = 0.0
             self.vd = min(self.vd, 0.0)
         self._yaw(dt, sp)
 
@@ -527,9 +574,9 @@ class Vehicle:
         self.vd = min(self.vd + GRAVITY * dt, 30.0)
         self.tn += self.vn * dt
         self.te += self.ve * dt
-        self.d += self.vd * dt
-        if self.d >= 0.0:
-            self.d = 0.0
+        self.td += self.vd * dt
+        if self.td >= 0.0:
+            self.td = 0.0
             impact = self.vd
             self.vn = self.ve = self.vd = 0.0
             self.landed = True
@@ -556,13 +603,13 @@ class Vehicle:
         p = self.params
         if not self.armed:
             return
-        if not self.landed and not self.took_off and self.rel_alt > TAKEOFF_DETECT_ALT:
+        if not self.landed and not self.took_off and self.true_rel_alt > TAKEOFF_DETECT_ALT:
             self.took_off = True
             self.events.text(SEV_INFO, "Takeoff detected")
         sp = self.sp
-        if not self.landed and sp is not None and sp.land and self.d >= -0.01:
+        if not self.landed and sp is not None and sp.land and self.td >= -0.01:
             self.landed = True
-            self.d = 0.0
+            self.td = 0.0
             self.vn = self.ve = self.vd = 0.0
             self.touchdown_at = self.t
             self.events.text(SEV_INFO, "Landing detected")

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import csv
 import json
+import math
 import os
 import random
 import signal
 import sqlite3
+import statistics
 import subprocess
 import sys
 import time
@@ -117,7 +120,12 @@ def realistic(noise_m: float, seed: int = 1) -> dict[str, Any]:
     return {"gps_noise_m": noise_m, "wind": f"{WIND[0]},{WIND[1]}", "seed": seed}
 
 
-@pytest.mark.parametrize("noise_m", [0.0, NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+@pytest.fixture(params=[0.0, NOISE_M], ids=["ideal", "gnss-drift-and-gusts"])
+def noise_m(request: pytest.FixtureRequest) -> float:
+    """Every flight test runs in ideal conditions and in 2 m GNSS drift with 5 m/s wind and gusts."""
+    return float(request.param)
+
+
 def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
     """The whole survey over several batteries with automatic swaps; geo.txt for ODM; in ideal and
     in realistic conditions every planned photo is taken exactly once, at its pose and view."""
@@ -147,7 +155,45 @@ def test_multi_flight_survey_cli(tmp_path: Path, noise_m: float) -> None:
     assert (run_dir / "geotags.csv").read_text().count("\n") == len(tags) + 1
 
 
-def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path) -> None:
+def _distance_3d_m(survey: Survey, tag: Geotag) -> float:
+    """Geotag (the vehicle's estimate at the shutter) to its planned pose, in the plan's AMSL frame."""
+    pose = next(item for m in survey.missions for item in m.photos if item.id == tag.photo_id)
+    horizontal = distance_m(tag.latitude_deg, tag.longitude_deg, pose.latitude_deg, pose.longitude_deg)
+    vertical = tag.altitude_amsl_m - (survey.takeoff.altitude_amsl_m + pose.relative_altitude_m)
+    return math.hypot(horizontal, vertical)
+
+
+def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m: float) -> None:
+    """Issue 19: with --precise-capture the shutter fires when the vehicle is at the planned pose,
+    not when PX4's hold ends wherever gusts have pushed it (PX4's way: 1.04 m median in 2 m drift and
+    5 m/s wind). Judged from the camera's own positions against the plan: in ideal conditions every
+    photo within 0.3 m; with drift and gusts the median at most half PX4's 1.04 m (8 photos on a
+    loaded machine; the issue's 0.3 m over 116 photos is bench_executor.py's to show), every photo
+    taken at the pose (not because the wait ran out) within the issue's 0.8 m, and most taken at
+    the pose (a long gust can outlast the wait: then the photo is taken where the vehicle is)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight
+    with simulator_for(survey, speed=2.0 if noise_m else 4.0, **realistic(noise_m, seed=4)) as sim:
+        done = subprocess.run(
+            fly_command(survey_file, sim, run_dir, "--precise-capture"), capture_output=True, text=True, timeout=170
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+    errors = {tag.photo_id: _distance_3d_m(survey, tag) for tag in tags}
+    with Journal.open(run_dir) as journal:
+        why = {d["photo_id"]: d["why"] for _, _, d in journal.events("shutter")}
+    assert set(why) == set(errors)  # every photo was the executor's own shot
+    if noise_m == 0:
+        assert max(errors.values()) <= 0.3, errors
+        return
+    assert statistics.median(errors.values()) <= 0.5, errors
+    assert all(errors[p] <= 0.8 for p, w in why.items() if w == "pose"), (errors, why)
+    assert sum(w == "pose" for w in why.values()) > len(why) / 2, why
+
+
+def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path, noise_m: float) -> None:
     """PX4 run 3: after 'Mission finished, landed' PX4 stays in MISSION mode, disarmed, and its armed
     flag shows only with a later heartbeat than the arm ack. A stale MISSION heartbeat once made
     'flight 2 started' and 'flight 2 landed (completed)' fall in the same second, and the run ended
@@ -157,12 +203,12 @@ def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
     lagging = {"armed_lag_s": 1.0, "upload_window_s": 0, "params": {"COM_DISARM_PRFLT": 200}}
-    with simulator_for(survey, **lagging) as sim:
+    with simulator_for(survey, **lagging, **realistic(noise_m)) as sim:
         done = subprocess.run(
             fly_command(survey_file, sim, run_dir), capture_output=True, text=True, timeout=150
         )
         assert done.returncode == 0, done.stderr[-2000:]
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         truth = sim.truth()
         state = sim.state()
     with Journal.open(run_dir) as journal:
@@ -220,12 +266,12 @@ async def test_a_stalled_mission_is_detected_and_the_vehicle_flown_home(tmp_path
 
 
 @run_async
-async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
+async def test_low_battery_return_and_resume(tmp_path: Path, noise_m: float) -> None:
     """The battery falls mid-flight: pause, safe way home, land, swap, re-split, nothing lost or doubled."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    with simulator_for(survey) as sim:
+    with simulator_for(survey, **realistic(noise_m)) as sim:
 
         async def drop_battery() -> None:
             while (
@@ -240,7 +286,7 @@ async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
         )
         await dropper
         assert summary.complete
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             outcomes = [o for _, o in journal.flight_outcomes()]
             assert outcomes[0] == "low_battery" and outcomes[-1] == "completed"
@@ -250,8 +296,10 @@ async def test_low_battery_return_and_resume(tmp_path: Path) -> None:
             refused = [d for _, _, d in journal.events("capture_duplicate")]
             unmatched = [d for _, _, d in journal.events("capture_unmatched")]
         # No picture taken on the way home: every capture of the simulator has its geotag, or is
-        # one the executor refused and retook (a shot caught mid-pause, off its planned view).
-        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + retaken, (
+        # one the executor refused and retook (a shot caught mid-pause, off its planned view), or a
+        # second shot of a pose it marked as such (the shutter at the pose racing PX4's hold end).
+        extra = retaken + len(refused)
+        assert len(survey.photo_ids) <= len(truth_captures(sim)) <= len(survey.photo_ids) + extra, (
             refused,
             unmatched,
             [(c["index"], c["source"]) for c in truth_captures(sim)],
@@ -272,19 +320,19 @@ def _survey_with_a_full_flight(min_fill: float = 0.97) -> Survey:
 
 
 @run_async
-async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_path: Path) -> None:
+async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_path: Path, noise_m: float) -> None:
     """The splitter fills flights up to flight_time x (1 - reserve): at take-off the battery is
     exactly 'rest plus reserve'. Such flights must be flown whole, not turned home at once and
     re-flown for ever (the in-flight check may spend part of the reserve on estimate error)."""
     survey = _survey_with_a_full_flight()
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    with simulator_for(survey) as sim:
+    with simulator_for(survey, **realistic(noise_m)) as sim:
         summary = await run_survey(
             survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
         )
         assert summary.complete
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
     with Journal.open(run_dir) as journal:
         outcomes = [o for _, o in journal.flight_outcomes()]
         assert outcomes and set(outcomes) == {"completed"}, outcomes
@@ -318,9 +366,9 @@ def test_sigterm_mid_flight_stops_at_once_and_hands_the_armed_vehicle_over_expli
         assert [d for _, _, d in journal.events("handed_over") if d.get("in_air")]
 
 
-def test_kill9_and_resume(tmp_path: Path) -> None:
+def test_kill9_and_resume(tmp_path: Path, noise_m: float) -> None:
     """kill -9 of the executor at random moments (start-up, mid-flight, during the swap), then
-    --resume each time, in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
+    --resume each time, ideal and in GNSS drift and gusts: exactly one geotag per planned photo, none lost,
     none doubled. Once, the vehicle takes two photos while no executor listens: PX4 does not send
     them again by itself, so the resumed executor asks for them by image index."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
@@ -336,8 +384,9 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
         (12, rng.uniform(0.0, 0.4), 0),
     ]
     kills = 0
-    # slower than the other tests, so that a restarted executor (about 2 s) finds the vehicle flying
-    with simulator_for(survey, speed=8.0, **realistic(NOISE_M, seed=5)) as sim:
+    # slower than the other tests, so that a restarted executor (2-6 s on a loaded machine: start-up,
+    # connect, 1.5 s of telemetry) finds the vehicle still flying
+    with simulator_for(survey, speed=5.0, **realistic(noise_m, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
         for captures, extra, while_down in kill_after:
             process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -359,7 +408,7 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
         done = subprocess.run(command, capture_output=True, text=True, timeout=150)
         assert done.returncode == 0, done.stderr[-2000:]
         assert kills >= 3
-        assert_one_good_geotag_per_photo(survey, run_dir, sim, NOISE_M)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             resumed = [d for _, _, d in journal.events("resume")]
             asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
@@ -369,6 +418,116 @@ def test_kill9_and_resume(tmp_path: Path) -> None:
     db = sqlite3.connect(run_dir / "journal.sqlite")
     assert db.execute("SELECT COUNT(*), COUNT(DISTINCT photo_id) FROM geotags").fetchone() == (16, 16)
     db.close()
+
+
+def test_kill9_then_the_vehicle_lands_unattended_and_resume_recovers_its_captures(
+    tmp_path: Path, noise_m: float
+) -> None:
+    """kill -9 mid-flight, the vehicle flies its mission on and lands with nobody listening: --resume
+    asks for the images taken meanwhile by index and ties them to their photos before planning the
+    rest, so nothing is flown again (the camera took exactly one image per photo)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, speed=8.0, **realistic(noise_m, seed=7)) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        deadline = time.monotonic() + 60
+        while len(truth_captures(sim)) < 2 and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        while (sim.state()["armed"] or not sim.state()["landed"]) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not sim.state()["armed"], "the vehicle should have landed unattended"
+        taken_while_down = len(truth_captures(sim))
+        resume = fly_command(None, sim, run_dir, "--resume", str(run_dir))
+        done = subprocess.run(resume, capture_output=True, text=True, timeout=150)
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        assert len(truth_captures(sim)) == taken_while_down == len(survey.photo_ids)  # none re-flown
+        with Journal.open(run_dir) as journal:
+            resumed = [d for _, _, d in journal.events("resume")]
+            asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
+            tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
+        assert resumed and resumed[0]["vehicle"] == "on the ground", resumed
+        assert len(asked) >= 4 and asked <= tagged, (asked, tagged)
+
+
+def _card_of(sim: RunningSimulator, folder: Path, first_number: int) -> dict[int, str]:
+    """Every image the simulator's camera wrote, as small JPEGs numbered from ``first_number`` as a
+    card does (its own numbering, not the executor's); camera index -> file name."""
+    from PIL import Image
+
+    folder.mkdir(parents=True)
+    names = {}
+    for record in truth_captures(sim):
+        index = int(record["index"])
+        names[index] = f"DSC{first_number + index:05d}.JPG"
+        Image.new("RGB", (32, 24), (index % 255, 80, 160)).save(folder / names[index], quality=80)
+    return names
+
+
+def test_kill9_resume_accounts_for_every_camera_image_and_dataset_ties_every_file(
+    tmp_path: Path, noise_m: float
+) -> None:
+    """Issue 19: kill -9 mid-flight while the camera goes on shooting, then --resume, with precise
+    capture. Judged from the simulator's own record of every image its camera wrote: the geotags
+    hold every planned photo once, each with the camera index of the image shot at it (the one whose
+    reported position it carries), no index twice; camera_images.csv lists every index the camera
+    used exactly once; and 'archcapture dataset' on a card numbered its own way ties every photo to
+    the file the camera wrote at that photo."""
+    survey = make_survey(levels=(6.0, 10.0), flight_time_s=400.0)  # precise capture waits for the pose: 250 s ran flat under drift
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    # 5x: a restarted executor (2-6 s on a loaded machine) still finds the vehicle in the air
+    with simulator_for(survey, speed=5.0, **realistic(noise_m, seed=11)) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir, "--precise-capture"),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.monotonic() + 90
+        while len(truth_captures(sim)) < 3 and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert process.poll() is None, (run_dir / "executor.log").read_text()[-3000:]
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        while len(truth_captures(sim)) < 5 and time.monotonic() < deadline:  # two images while down
+            time.sleep(0.02)
+        resume = fly_command(None, sim, run_dir, "--resume", str(run_dir), "--precise-capture")
+        done = subprocess.run(resume, capture_output=True, text=True, timeout=200)
+        assert done.returncode == 0, done.stderr[-2000:]
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        truth = truth_captures(sim)
+        card = _card_of(sim, tmp_path / "card" / "DCIM", first_number=117)
+    shot_at = {
+        tag.photo_id: next(
+            int(r["index"])
+            for r in truth
+            if abs(r["reported_lat"] - tag.latitude_deg) < 2e-7
+            and abs(r["reported_lon"] - tag.longitude_deg) < 2e-7
+            and abs(r["reported_rel_alt"] - tag.relative_altitude_m) < 0.01  # the levels share x, y
+        )
+        for tag in tags
+    }
+    assert {t.photo_id: t.image_index for t in tags} == shot_at  # each geotag names its own image
+    assert len(set(shot_at.values())) == len(tags)  # no image counted twice
+    with (run_dir / "camera_images.csv").open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    listed = [int(r["image_index"]) for r in rows]
+    assert sorted(listed) == sorted(int(r["index"]) for r in truth)  # every image the camera wrote, once
+    geotagged = {int(r["image_index"]): r["photo_id"] for r in rows if r["status"] == "geotag"}
+    assert geotagged == {index: photo for photo, index in shot_at.items()}
+    out = tmp_path / "project"
+    report = subprocess.run(
+        [sys.executable, "-m", "archcapture", "dataset", str(run_dir), str(tmp_path / "card"), "-o", str(out), "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    pairs = {m["photo_id"]: m["image"] for m in json.loads(report.stdout)["matches"]}
+    assert pairs == {photo: card[index] for photo, index in shot_at.items()}
 
 
 @run_async
@@ -477,7 +636,7 @@ async def _mqtt_events(op: aiomqtt.Client, seen: list[dict[str, Any]]) -> None:
 
 
 @run_async
-async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, broker: Broker) -> None:
+async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, broker: Broker, noise_m: float) -> None:
     """Without --auto-continue the swap waits for an authorised 'continue'; pause/resume mid-flight."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=200.0)
     survey_file = write_survey(tmp_path, survey)
@@ -486,7 +645,7 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
     seen: list[dict[str, Any]] = []
     # The pack outlasts the survey's conservative 200 s: the flights are planned to the budget, and
     # a pause of a second (20 s simulated) would otherwise rightly send the vehicle home.
-    with simulator_for(survey, battery_s=500.0) as sim:
+    with simulator_for(survey, battery_s=500.0, **realistic(noise_m)) as sim:
         async with aiomqtt.Client("127.0.0.1", broker.port, username="op", password="s3cret") as op:
             await op.subscribe(f"{root}/#", qos=1)
             listener = asyncio.create_task(_mqtt_events(op, seen))
@@ -542,7 +701,7 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
             summary = await asyncio.wait_for(flying, 120)
             listener.cancel()
         assert summary.complete and summary.flights >= 2
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
     status = [m for m in seen if m["topic"].endswith("/status")]
     assert status[0]["state"] == "online" and status[-1]["state"] == "offline"
     assert any(m["topic"].endswith("/telemetry") and m["armed"] for m in seen)
@@ -593,7 +752,7 @@ def test_options_are_checked() -> None:
 
 # -- the local control socket and the daemon ---------------------------------------------------
 @run_async
-async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_path: Path) -> None:
+async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_path: Path, noise_m: float) -> None:
     """'archcapture control abort': the safe way home, land, the run stops; --resume completes it."""
     survey = make_survey(levels=(6.0, 10.0), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
@@ -601,7 +760,7 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
     sock = tmp_path / "ctl.sock"
     # 8x: the abort goes through a fresh 'archcapture control' process (a second or two to start
     # on a loaded machine), which at 20x would be most of the flight
-    with simulator_for(survey, speed=8.0) as sim:
+    with simulator_for(survey, speed=8.0, **realistic(noise_m)) as sim:
         flying = asyncio.create_task(
             run_survey(
                 survey_file,
@@ -623,13 +782,14 @@ async def test_abort_over_the_control_socket_flies_home_and_resume_finishes(tmp_
             assert [o for _, o in journal.flight_outcomes()] == ["aborted"]
             assert any(d["what"].startswith("safe way home") for _, _, d in journal.events("uploaded"))
         landed = [r for r in sim.truth() if r["event"] == "landed"][-1]
-        assert abs(landed["lat"] - survey.takeoff.latitude_deg) < 2e-5  # home, not where it was
+        home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg)
+        assert distance_m(landed["lat"], landed["lon"], *home) < 2.0 + 2 * noise_m  # home (truth: plus the drift)
         assert not sock.exists()
         again = await run_survey(
             survey_file, sim.connection_url, run_dir, resume=True, console=False, auto_continue=True
         )
         assert again.complete
-        assert_one_good_geotag_per_photo(survey, run_dir, sim)
+        assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
 
 
 def _start_serve(missions: Path, runs: Path, sim: RunningSimulator) -> subprocess.Popen[str]:
@@ -654,16 +814,17 @@ def _wait_idle(sock: Path, timeout_s: float = 30.0) -> None:
         time.sleep(0.2)
 
 
-def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path) -> None:
+def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path, noise_m: float) -> None:
     """The daemon: a survey dropped in the missions folder flies on a 'start' from the control
     socket; killed with -9 mid-flight and started again, 'start' re-attaches to the flight in the
-    air and finishes it (every photo once, in GNSS drift and gusts); SIGTERM stops it at once."""
+    air and finishes it (every photo once, ideal and in GNSS drift and gusts); SIGTERM stops it at once."""
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     missions, runs = tmp_path / "missions", tmp_path / "runs"
     missions.mkdir()
     sock = runs / "control.sock"
-    # slow enough that the restarted daemon (a few seconds) finds the vehicle still flying
-    with simulator_for(survey, speed=4.0, **realistic(NOISE_M, seed=3)) as sim:
+    # slow enough that the restarted daemon finds the vehicle still flying: start-up, connect, the
+    # status polls and the 'start' took ~15 s here on a loaded 2-core machine (the flight ~14 s at 4x)
+    with simulator_for(survey, speed=2.0, **realistic(noise_m, seed=3)) as sim:
         serve = _start_serve(missions, runs, sim)
         try:
             _wait_idle(sock)
@@ -688,7 +849,7 @@ def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path) -> No
                 time.sleep(0.2)
             run_dirs = list(runs.glob("survey-*"))
             assert len(run_dirs) == 1 and (run_dirs[0] / "COMPLETE").exists()  # resumed, not restarted
-            assert_one_good_geotag_per_photo(survey, run_dirs[0], sim, NOISE_M)
+            assert_one_good_geotag_per_photo(survey, run_dirs[0], sim, noise_m)
             with Journal.open(run_dirs[0]) as journal:
                 resumed = [d for _, _, d in journal.events("resume")]
             assert any(d["vehicle"] == "in the air" for d in resumed), resumed

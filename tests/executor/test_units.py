@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import json
 import math
 import sqlite3
 from pathlib import Path
@@ -12,16 +14,19 @@ from executor_fixtures import make_survey, run_async
 
 import executor
 from executor.abort import remainder_items, safe_home_items
+from executor.attribution import PhotoSlot
 from executor.control import Hub
 from executor.flight import Inputs, Phase, select_phase
 from executor.geotags import export_all, geo_txt_lines, quaternion_to_euler_deg
 from executor.journal import Journal
 from executor.link import PxMode, Snapshot, decode_px4_mode
+from executor.precision import CaptureGate, PoseTolerance, ShutterLag
 from executor.preflight import check_battery, check_fence_and_altitude, check_vehicle
 from executor.settings import load_settings
 from executor.timing import remaining_time_s
 from executor.upload import items_match, to_mavsdk
 from missions.errors import FlightError, InputError, SafetyError, SurveyFileError
+from missions.geodesy import LocalFrame
 from missions.geotag import Geotag
 from missions.mavlink_items import Command, flight_items
 from missions.model import Survey
@@ -317,6 +322,8 @@ def test_docstring_examples_run() -> None:
         "attribution",
         "control",
         "flight",
+        "flight_state",
+        "precision",
         "geotags",
         "journal",
         "link",
@@ -330,7 +337,7 @@ def test_docstring_examples_run() -> None:
         module = importlib.import_module(f"executor.{name}")
         result = doctest.testmod(module)
         assert result.failed == 0, name
-        if name in ("abort", "attribution", "flight", "link", "geotags", "mavsdk_log", "watchdog"):
+        if name in ("abort", "attribution", "flight_state", "precision", "link", "geotags", "mavsdk_log", "watchdog"):
             assert result.attempted > 0, name
 
 
@@ -464,10 +471,128 @@ def _nadir_quaternion(heading_deg: float) -> list[float]:
 def test_nadir_capture_heading_comes_from_the_quaternion_not_lagging_telemetry(true_heading: float) -> None:
     """Roof photos: Euler yaw is degenerate at -90 deg pitch, and the telemetry heading lags a
     lawnmower turn; the image-top heading of q is exact (a 24 deg lag retook a roof photo for ever)."""
-    from executor.flight import _camera_attitude
+    from executor.flight_captures import _camera_attitude
     from executor.link import Snapshot
 
     lagging = Snapshot(heading_deg=(true_heading - 24.0) % 360.0)
     _, pitch, yaw = _camera_attitude(_nadir_quaternion(true_heading), lagging, 0.0)
     assert pitch == pytest.approx(-90.0, abs=0.01)
     assert abs((yaw - true_heading + 180.0) % 360.0 - 180.0) < 0.01
+
+
+def test_run_survey_json_keeps_the_site_file_relative(tmp_path: Path) -> None:
+    """A run's survey.json names its site relative to the run folder (missions' writer), not absolute.
+
+    Moving the runs and the site together (another machine, an archive) must keep the site found.
+    """
+    from executor.survey_run import SurveyRunner
+    from missions.io import load_survey, save_survey
+
+    site = tmp_path / "sites" / "box" / "site.yaml"
+    site.parent.mkdir(parents=True)
+    site.write_text("name: box\n", encoding="utf-8")
+    planned = make_survey().model_copy(update={"site_file": str(site)})
+    survey_path = save_survey(planned, tmp_path / "out" / "survey.json")
+    survey = load_survey(survey_path)
+    run_dir = tmp_path / "runs" / "r1"
+    run_dir.mkdir(parents=True)
+    runner = SurveyRunner(survey=survey, run_dir=run_dir, hub=Hub(), survey_path=survey_path)
+    runner.close()
+    written = (run_dir / "survey.json").read_text(encoding="utf-8")
+    assert json.loads(written)["site_file"] == "../../sites/box/site.yaml"
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    (tmp_path / "runs").rename(moved / "runs")
+    (tmp_path / "sites").rename(moved / "sites")
+    assert load_survey(moved / "runs" / "r1" / "survey.json").site_path() == moved / "sites" / "box" / "site.yaml"
+
+
+# -- photos where they were planned (executor.precision) -------------------------------------------
+def _slot_and_frame() -> tuple[PhotoSlot, LocalFrame]:
+    frame = LocalFrame(47.397742, 8.545594, 488.0)
+    lat, lon = frame.to_wgs84(0.0, 0.0)
+    slot = PhotoSlot("P0", waypoint_seq=3, capture_seq=4, latitude_deg=float(lat), longitude_deg=float(lon),
+                     relative_altitude_m=10.0, camera_yaw_deg=0.0)  # fmt: skip
+    return slot, frame
+
+
+def _holding(frame: LocalFrame, *, north_m: float, north_m_s: float, age_s: float, now: float) -> Snapshot:
+    """The vehicle ``north_m`` north of the pose, moving north at ``north_m_s``, its position ``age_s`` old."""
+    lat, lon = frame.to_wgs84(0.0, north_m)
+    return Snapshot(
+        latitude_deg=float(lat), longitude_deg=float(lon), relative_altitude_m=10.0, heading_deg=0.0,
+        ground_speed_m_s=abs(north_m_s), climb_rate_m_s=0.0, north_m_s=north_m_s, east_m_s=0.0,
+        position_t=now - age_s, clock_rate=1.0, mission_current=3,
+    )  # fmt: skip
+
+
+def test_the_gate_shoots_where_the_vehicle_will_be_when_the_shutter_fires() -> None:
+    """Gusts move a holding vehicle by decimetres a second: a sample 0.05 s old plus 0.2 s to the
+    shutter is a quarter of a second of motion. 0.2 m short of the pose and closing at 0.4 m/s it
+    will be 0.1 m off; 0.1 m off and leaving at 0.4 m/s it will be 0.2 m off. Judging the sample
+    itself gets both wrong. Faster, or with a longer lag, the prediction is not trusted at all."""
+    slot, frame = _slot_and_frame()
+    now = 1000.0
+    kwargs = {"now_s": now, "vehicle_s": 50.0, "hold_s": {3: 6.0}}
+    closing = _holding(frame, north_m=-0.2, north_m_s=0.4, age_s=0.05, now=now)
+    leaving = _holding(frame, north_m=0.1, north_m_s=0.4, age_s=0.05, now=now)
+    shot = CaptureGate(PoseTolerance(shutter_lag_s=0.2)).due(closing, [slot], {3: 0.0}, **kwargs)
+    assert shot is not None and shot.why == "pose" and abs(shot.ahead_s - 0.25) < 1e-9
+    assert abs(shot.error.horizontal_m - 0.1) < 0.01  # where it will be at the shutter
+    gate = CaptureGate(PoseTolerance(shutter_lag_s=0.2))
+    assert gate.due(leaving, [slot], {3: 0.0}, **kwargs) is None
+    assert gate.refused[3] == {"off": 1}
+    # the same samples judged as they are (fresh, an instant shutter): both wrong
+    now_samples = [dataclasses.replace(s, position_t=now) for s in (closing, leaving)]
+    assert CaptureGate(PoseTolerance(shutter_lag_s=0.0)).due(now_samples[0], [slot], {3: 0.0}, **kwargs) is None
+    assert CaptureGate(PoseTolerance(shutter_lag_s=0.0)).due(now_samples[1], [slot], {3: 0.0}, **kwargs) is not None
+    # 0.4 m/s over a 0.65 s lag is 0.26 m of motion: no prediction is trusted that far
+    slow_link = CaptureGate(PoseTolerance(shutter_lag_s=0.6))
+    assert slow_link.due(closing, [slot], {3: 0.0}, **kwargs) is None
+    assert slow_link.refused[3] == {"moving": 1}
+
+
+def test_the_gate_waits_no_longer_than_its_limit_and_never_past_px4s_own_hold() -> None:
+    """Off the pose for the whole wait, the photo is taken when the wait runs out ("hold over"),
+    always before the wire's hold would make PX4 shoot by itself."""
+    slot, frame = _slot_and_frame()
+    tol = PoseTolerance()
+    gate = CaptureGate(tol)
+    off = _holding(frame, north_m=1.2, north_m_s=0.0, age_s=0.05, now=100.0)
+    hold = {3: 1.0 + tol.expected_wait_s}  # a planned 1 s hold with the budgeted wait
+    assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=10.0, hold_s=hold) is None
+    assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=10.0 + tol.max_wait_s, hold_s=hold) is None
+    shot = gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0 + tol.max_wait_s, hold_s=hold)
+    assert shot is not None and shot.why == "hold over" and shot.refused == {"off": 2}
+    long_hold = CaptureGate(tol)
+    assert long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s={3: 30.0}) is None
+    late = long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=tol.unattended_hold_s - 1.0, hold_s={3: 30.0})
+    assert late is not None and late.why == "hold over"
+
+
+def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
+    """The decision-to-shutter time is measured in the vehicle's clock per shot; a capture PX4 took
+    by itself at the end of its hold (seconds later) is no measurement of it."""
+    lag = ShutterLag(0.1)
+    lag.shot_sent("P0", 100.0)
+    lag.captured("P0", 100.5)
+    assert abs(lag.seconds - (0.1 + lag.weight * 0.4)) < 1e-9
+    lag.shot_sent("P1", 200.0)
+    lag.captured("P1", 209.0)  # PX4's own shot after the hold
+    lag.captured("P2", 300.0)  # never sent
+    assert abs(lag.seconds - (0.1 + lag.weight * 0.4)) < 1e-9
+
+
+def test_a_vehicle_pushed_about_by_a_long_gust_is_shot_moving_before_the_wait_runs_out() -> None:
+    """Late in the wait the speed allowed widens with the position tolerance: a vehicle swinging
+    through its pose at 1.2 m/s is refused early (its pose is no settled one) and taken after 11 s
+    (predicted along its velocity), not left to the end of the wait wherever it is then."""
+    slot, frame = _slot_and_frame()
+    swinging = _holding(frame, north_m=-0.1, north_m_s=1.2, age_s=0.0, now=100.0)
+    gate = CaptureGate(PoseTolerance(shutter_lag_s=0.1))
+    hold = {3: 1.0 + gate.tolerance.expected_wait_s}
+    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
+    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=5.0, hold_s=hold) is None
+    shot = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0, hold_s=hold)
+    assert shot is not None and shot.why == "pose" and shot.refused == {"moving": 2}
+    assert abs(shot.error.horizontal_m - 0.02) < 0.01  # where it will be at the shutter: 0.12 m on

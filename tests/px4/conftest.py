@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 from px4_runs import REPO, PlannedSurvey
-from px4_sitl import API_PORT, find_build, port_in_use
+from px4_sitl import API_PORT, INSTANCE, find_build, port_in_use
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +18,7 @@ def px4_build() -> Path:
     if build is None:
         pytest.skip(reason)
     if port_in_use(API_PORT):
-        pytest.skip(f"UDP 127.0.0.1:{API_PORT} (PX4 instance 1's API link) is held by another process")
+        pytest.skip(f"UDP 127.0.0.1:{API_PORT} (PX4 instance {INSTANCE}'s API link) is held by another process")
     return build
 
 

@@ -51,17 +51,21 @@ def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
     assert lines[0] == "EPSG:4326"
     assert sorted(line.split()[0] for line in lines[1:]) == sorted(row["file_name"] for row in tags)
     assert len({row["file_name"] for row in tags}) == len(tags)
-    horizontal, vertical = [], []
+    horizontal, vertical, distance = [], [], []
     for row in tags:
         plan = survey.photos[row["photo_id"]]
         lat, lon = float(row["latitude_deg"]), float(row["longitude_deg"])
         horizontal.append(metres_between(lat, lon, plan["latitude_deg"], plan["longitude_deg"]))
         vertical.append(abs(float(row["relative_altitude_m"]) - plan["relative_altitude_m"]))
+        distance.append(math.hypot(horizontal[-1], vertical[-1]))
     worst = max(range(len(tags)), key=lambda i: horizontal[i])
     assert horizontal[worst] < MAX_HORIZONTAL_M, f"{ids[worst]} {horizontal[worst]:.2f} m from its pose"
     assert max(vertical) < MAX_VERTICAL_M, f"vertical error {max(vertical):.2f} m"
     horizontal.sort()
+    distance.sort()
     return {
+        "distance_3d_median_m": distance[len(distance) // 2],
+        "distance_3d_max_m": distance[-1],
         "photos": len(tags),
         "flights": len({row["flight"] for row in tags}),
         "horizontal_median_m": horizontal[len(horizontal) // 2],

@@ -3,8 +3,8 @@
 The PX4 build is not part of this repository (docs/px4.md says how to build one with PX4's own
 recipe); ``ARCHCAPTURE_PX4_SITL`` names its ``build/px4_sitl_default`` folder. Each test gets a
 fresh PX4 process in its own working directory (no parameters or dataman of an earlier run), on
-instance 1: its API link sends from UDP 14581 to 14541, where the executor listens with
-``udpin://127.0.0.1:14541``. Everything stays on the loopback interface.
+instance 1 (``ARCHCAPTURE_PX4_INSTANCE`` chooses another): its API link sends from UDP 14581 to
+14541, where the executor listens with ``udpin://127.0.0.1:14541``. Everything stays on the loopback interface.
 """
 
 from __future__ import annotations
@@ -22,7 +22,9 @@ from pathlib import Path
 ENV_VAR = "ARCHCAPTURE_PX4_SITL"
 # PX4's own instructions clone PX4-Autopilot into the home folder and build there.
 DOCUMENTED_FOLDER = Path.home() / "PX4-Autopilot" / "build" / "px4_sitl_default"
-INSTANCE = 1
+# Instance 1 unless ARCHCAPTURE_PX4_INSTANCE says otherwise (two PX4 runs on one machine must not
+# share ports: instance N's API link is UDP 14580+N -> 14540+N).
+INSTANCE = int(os.environ.get("ARCHCAPTURE_PX4_INSTANCE", "1"))
 API_PORT = 14540 + INSTANCE
 # What the survey needs of PX4 (as the capture in shared/px4-sitl-capture and docker-compose.yml):
 # the camera trigger driven by the mission over MAVLink, gimbal protocol v2 in, AUX output.

@@ -1,0 +1,83 @@
+"""One altitude reference for plan, flight and geotags: the plan's AMSL, through PX4's home.
+
+The plan gives heights above the take-off point (``relative_altitude_m``) and the take-off point's
+AMSL altitude; the mission items fly "relative to home" (MAV_FRAME 3). PX4 takes home's altitude
+from its own estimate when it boots and again at arming, so a flight is flown relative to an
+estimate that is off the plan's take-off altitude by the estimator's vertical error at that
+moment: on PX4 SITL whole flights were 0.3-1.0 m below the planned AMSL altitude, and the geotags'
+vertical error, computed against the relative altitude, hid it.
+
+Fix, once: before the first upload the executor sets home (MAV_CMD_DO_SET_HOME, a "manual" home
+PX4 keeps over arming) to where the vehicle stands, at the plan's take-off altitude AMSL. From then
+on the relative altitude PX4 flies and reports *is* the plan's frame, and AMSL = take-off AMSL +
+relative. A disagreement larger than ``max_offset_m`` (a wrong site altitude, a geoid/ellipsoid
+mix-up) is not "corrected": the vehicle keeps its own home (heights above where it stands, the safe
+reading for clearance) and the run says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from executor.control import Hub
+from executor.journal import Journal
+from executor.link import Link
+from missions.errors import FlightError
+from missions.model import Survey
+
+__all__ = ["align_home_altitude", "planned_amsl_m"]
+
+log = logging.getLogger("executor.altitude")
+
+SET_HOME = 179  # MAV_CMD_DO_SET_HOME
+# PX4 answers a COMMAND_INT in any other frame with UNSUPPORTED_MAV_FRAME ("frame invalid for
+# command 179", mavlink_receiver.cpp); its altitude is AMSL, as the plan's take-off altitude.
+MAV_FRAME_GLOBAL_INT = 5
+ACCEPTED = 0
+
+
+def planned_amsl_m(survey: Survey, relative_altitude_m: float) -> float:
+    """A plan height above the take-off point as AMSL metres (the plan's frame)."""
+    return survey.takeoff.altitude_amsl_m + relative_altitude_m
+
+
+async def align_home_altitude(
+    link: Link, survey: Survey, journal: Journal, hub: Hub, *, max_offset_m: float, tolerance_m: float = 0.05
+) -> float | None:
+    """Set PX4's home altitude to the plan's take-off AMSL; the offset removed (m), or None if not.
+
+    Safe to call before every flight: when home already agrees, nothing is sent.
+    """
+    snap = await link.wait_for(
+        lambda s: math.isfinite(s.home_altitude_m) and s.has_position, timeout_s=15.0, what="HOME_POSITION"
+    )
+    target = survey.takeoff.altitude_amsl_m
+    offset = target - snap.home_altitude_m
+    if abs(offset) <= tolerance_m:
+        return 0.0
+    if abs(offset) > max_offset_m:
+        message = (
+            f"the vehicle's home altitude {snap.home_altitude_m:.1f} m AMSL is {offset:+.1f} m off the plan's "
+            f"take-off altitude {target:.1f} m (more than {max_offset_m:.0f} m): flying heights above the "
+            "vehicle's own home; geotag AMSL errors include that offset"
+        )
+        journal.record_event("home_not_aligned", {"home_amsl_m": snap.home_altitude_m, "plan_amsl_m": target})
+        hub.event("warning", message)
+        return None
+    result = await link.send_command_int(
+        SET_HOME, [0.0], snap.home_latitude_deg, snap.home_longitude_deg, target, frame=MAV_FRAME_GLOBAL_INT
+    )
+    if result != ACCEPTED:
+        raise FlightError(f"the vehicle refused to set its home altitude to the plan's (result {result})")
+    try:
+        await link.wait_for(
+            lambda s: abs(s.home_altitude_m - target) <= tolerance_m, timeout_s=5.0, what="the new HOME_POSITION"
+        )
+    except FlightError as exc:
+        raise FlightError(f"home altitude not confirmed: {exc.message}") from exc
+    journal.record_event(
+        "home_aligned", {"home_amsl_m": snap.home_altitude_m, "plan_amsl_m": target, "offset_m": round(offset, 3)}
+    )
+    log.info("home altitude set to the plan's take-off altitude (%+.2f m)", offset)
+    return offset
