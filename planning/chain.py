@@ -91,10 +91,14 @@ def _path_out(
 
 
 def joined_selection(
-    vis: BoolMatrix, headings: npt.NDArray[np.float64], chosen: IntArray
+    vis: BoolMatrix,
+    headings: npt.NDArray[np.float64],
+    chosen: IntArray,
+    allowed: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[IntArray, int, int]:
     """``chosen`` plus the candidates that join its predicted view graph; also how many were added
-    and how many components are left (1: one model to expect from this layer).
+    and how many components are left (1: one model to expect from this layer). Only ``allowed``
+    candidates (all when None) may join.
 
     Each component but the largest, smallest first, is joined to the rest by the shortest chain of
     candidates that match one another (``_path_out``)."""
@@ -107,7 +111,8 @@ def joined_selection(
         sizes = np.bincount(labels)
         if len(sizes) == 1 or added >= MAX_JOINS:
             break
-        pool = np.setdiff1d(np.flatnonzero(vis.any(axis=1)), chosen)
+        usable = vis.any(axis=1) if allowed is None else vis.any(axis=1) & allowed
+        pool = np.setdiff1d(np.flatnonzero(usable), chosen)
         path: list[int] = []
         for comp in np.argsort(sizes, kind="stable")[:-1]:
             path = _path_out(vis, headings, pool, chosen[labels == comp], chosen[labels != comp])

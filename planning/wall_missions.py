@@ -90,11 +90,12 @@ def _select(
     (``planning.overlap``) so that neighbours overlap enough to match."""
     plan = ctx.scene.plan
     n_head = len(cands.headings) // max(len(cands.positions), 1)
+    roomy = _gnss_roomy(ctx, cands) if plan.for_reconstruction else np.ones(len(cands), bool)
     windows = (
         view_windows(
             cands,
             targets,
-            vis.any(axis=1),
+            vis.any(axis=1) & roomy,
             window_spacing_m(
                 ctx.scene.camera,
                 plan.distance_m / max(math.cos(math.radians(ctx.layer.gimbal_pitch_deg)), 0.5),
@@ -117,12 +118,30 @@ def _select(
         windows=windows,
     )
     # the fixed-N solvers keep the paper's N (and ignore the windows): nothing is added to them
-    return _joined(sel, vis, cands) if plan.for_reconstruction and plan.solver == "min-photos" else sel
+    joins = plan.for_reconstruction and plan.solver == "min-photos"
+    return _joined(sel, vis, cands, roomy) if joins else sel
 
 
-def _joined(sel: Selection, vis: np.ndarray, cands: Candidates) -> Selection:
-    """The selection with the photos that join its predicted view graph (``planning.chain``)."""
-    chosen, added, left = joined_selection(vis, cands.headings, sel.chosen)
+def _gnss_roomy(ctx: LayerContext, cands: Candidates) -> np.ndarray:
+    """The candidates that stand ``min_clearance_m + gps_error_m`` from the building and every
+    obstacle at the layer's altitude.
+
+    Only these serve the photos added for matching (view windows, joins): a narrow gap (a
+    neighbour a few metres from the wall) has room for min clearance but not for the GNSS error
+    on top, and a 2 m drift there took a drift flight of the CityJSON site within 1.1 m of the
+    wall. Its walls keep the K views the coverage solve gives them, as in the default plan."""
+    plan = ctx.scene.plan
+    hazards = ctx.omap.hazards
+    if hazards.is_empty or not len(cands):
+        return np.ones(len(cands), bool)
+    gap = shapely.distance(shapely.points(cands.positions), hazards)
+    return np.asarray(gap >= plan.min_clearance_m + plan.gps_error_m)[cands.pos_index]
+
+
+def _joined(sel: Selection, vis: np.ndarray, cands: Candidates, roomy: np.ndarray) -> Selection:
+    """The selection with the photos that join its predicted view graph (``planning.chain``),
+    chosen among the ``roomy`` candidates only."""
+    chosen, added, left = joined_selection(vis, cands.headings, sel.chosen, roomy)
     notes = list(sel.notes)
     if added:
         notes.append(f"{added} photo(s) added to join the layer's photos into one chain")

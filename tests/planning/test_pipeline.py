@@ -115,6 +115,27 @@ def test_a_plan_for_reconstruction_keeps_coverage_and_is_one_model(scene_fn) -> 
     assert all(len(c) < 3 for c in components[1:]), [len(c) for c in components]
 
 
+def _photos_in_gnss_margin(survey, scene) -> int:
+    """Photos nearer than min clearance + GNSS error to the building or an obstacle (2-D, the
+    footprints as the scene declares them)."""
+    hazards = shapely.union_all([*(lv.footprint for lv in scene.levels), *(o.footprint for o in scene.obstacles)])
+    xy = np.array([(i.x_m, i.y_m) for m in survey.missions for i in m.items if i.kind == "photo"])
+    gap = shapely.distance(shapely.points(xy), hazards)
+    return int((gap < scene.plan.min_clearance_m + scene.plan.gps_error_m).sum())
+
+
+def test_a_plan_for_reconstruction_adds_no_photo_in_a_narrow_gap() -> None:
+    """The photos added for matching (view windows, joins) stand min clearance + GNSS error clear:
+    in the neighbour's 7 m gap there is room for min clearance only, and a drift pushes a photo
+    taken there towards a wall. So the plan for reconstruction has no more photos in that margin
+    than the default plan, whose K views of the gap's walls it keeps."""
+    default, scene = neighbour_scene(), neighbour_scene(for_reconstruction=True)
+    survey, plain = plan_survey(scene), plan_survey(default)
+    assert len(survey.photo_ids) > len(plain.photo_ids)  # it did add photos
+    assert _photos_in_gnss_margin(survey, scene) <= _photos_in_gnss_margin(plain, default)
+    assert evaluate_survey(survey, scene).fraction(scene.plan.k) >= 0.99
+
+
 def test_paper_visibility_model_is_lenient_and_worse_in_3d() -> None:
     scene = l_scene(visibility_model="paper")
     survey = plan_survey(scene)

@@ -68,7 +68,7 @@ def test_plain_pip_install_renders_a_photo(tmp_path: Path) -> None:
     assert figures["shape"][1:] == [320, 3] and figures["std"] > 20
 
     archcapture = env_dir / "bin" / "archcapture"
-    good = write_site(tmp_path / "site10", k=10)  # the 20-photo survey of the box
+    good = write_site(tmp_path / "site10", k=10, for_reconstruction=True)  # 29 photos, one predicted model
     done = subprocess.run(
         [str(archcapture), "plan", str(good), "-o", str(tmp_path / "plan")],
         capture_output=True,

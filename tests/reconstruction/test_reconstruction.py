@@ -28,9 +28,16 @@ ORIGIN = (47.397743, 8.545594, 488.0)
 
 
 def write_site(
-    folder: Path, *, k: int, width_m: float = 8.0, depth_m: float = 6.0, height_m: float = 4.0
+    folder: Path,
+    *,
+    k: int,
+    width_m: float = 8.0,
+    depth_m: float = 6.0,
+    height_m: float = 4.0,
+    for_reconstruction: bool = False,
 ) -> Path:
-    """A box building as a site file (no roof mission: the chain test is about the walls)."""
+    """A box building as a site file (no roof mission: the chain test is about the walls);
+    ``for_reconstruction`` plans it for one SfM model (docs/planning.md)."""
     folder.mkdir(parents=True, exist_ok=True)
     frame = LocalFrame(*ORIGIN)
     x, y = width_m / 2, depth_m / 2
@@ -43,7 +50,8 @@ def write_site(
     (folder / "site.yaml").write_text(
         "name: small-box\norigin: {lat: 47.397743, lon: 8.545594, alt: 488.0}\nbuilding: building.geojson\n"
         "camera: {preset: dji-phantom-4-pro}\n"
-        f"plan: {{k: {k}, roof: false, distance_m: 8, min_clearance_m: 2, gps_error_m: 1}}\n",
+        f"plan: {{k: {k}, roof: false, distance_m: 8, min_clearance_m: 2, gps_error_m: 1, "
+        f"for_reconstruction: {str(for_reconstruction).lower()}}}\n",
         encoding="utf-8",
     )
     return folder / "site.yaml"
@@ -55,8 +63,8 @@ def run_cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
     )
 
 
-def plan(tmp: Path, k: int) -> Path:
-    site = write_site(tmp / f"site-k{k}", k=k)
+def plan(tmp: Path, k: int, *, for_reconstruction: bool = False) -> Path:
+    site = write_site(tmp / f"site-k{k}", k=k, for_reconstruction=for_reconstruction)
     done = run_cli("plan", site, "-o", tmp / f"plan-k{k}")
     assert done.returncode == 0, done.stderr
     return tmp / f"plan-k{k}" / "survey.json"
@@ -330,10 +338,16 @@ def _true_positions(survey_file: Path, truth_log: Path) -> dict[str, np.ndarray]
 
 
 def test_a_flown_run_is_rendered_at_the_true_poses_of_its_truth_log(tmp_path: Path) -> None:
+    """A survey flown with GNSS drift and wind is rendered where the truth log says the camera was.
+
+    The plan is the one for reconstruction (its view graph is one component): the default plan of
+    this box (20 photos, a predicted view graph of 4 components) reconstructed as 1 model in most
+    flights and as 2-3 in some (issue 18's split), which made this test's one-model check a coin
+    toss of the flight rather than a check of the truth-log rendering."""
     import shutil
     import sqlite3
 
-    survey_file = plan(tmp_path, k=10)
+    survey_file = plan(tmp_path, k=10, for_reconstruction=True)
     flight = tmp_path / "flight"
     run_dir, truth_log = flight / "run", flight / "simulator-truth.jsonl"
     flight.mkdir()
