@@ -118,7 +118,8 @@ def test_a_plan_for_reconstruction_keeps_coverage_and_is_one_model(scene_fn) -> 
 def _photos_in_gnss_margin(survey, scene) -> int:
     """Photos nearer than min clearance + GNSS error to the building or an obstacle (2-D, the
     footprints as the scene declares them)."""
-    hazards = shapely.union_all([*(lv.footprint for lv in scene.levels), *(o.footprint for o in scene.obstacles)])
+    footprints = [*(lv.footprint for lv in scene.levels), *(o.footprint for o in scene.obstacles)]
+    hazards = shapely.union_all(footprints)
     xy = np.array([(i.x_m, i.y_m) for m in survey.missions for i in m.items if i.kind == "photo"])
     gap = shapely.distance(shapely.points(xy), hazards)
     return int((gap < scene.plan.min_clearance_m + scene.plan.gps_error_m).sum())
