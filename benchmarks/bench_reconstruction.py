@@ -29,7 +29,6 @@ With ``--json`` one JSON object is printed; ``--out`` writes it to a file (after
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
@@ -46,12 +45,12 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from baselines import Baseline, flight_time_s, nadir_survey, uniform_survey  # noqa: E402
 from bench_planning import write_tower_site  # noqa: E402
-from reconstruction.realism import CheckOptions  # noqa: E402
 
 from missions.site import SiteGeometry, read_site  # noqa: E402
 from planning.pipeline import plan_survey  # noqa: E402
 from planning.scene import load_scene  # noqa: E402
 from reconstruction import pipeline as recon  # noqa: E402
+from reconstruction.realism import CheckOptions  # noqa: E402
 from reconstruction.render import PhotoPose  # noqa: E402
 from reconstruction.report import MappingFigures  # noqa: E402
 from reconstruction.sfm import SfmSettings  # noqa: E402
@@ -81,7 +80,7 @@ def archcapture_poses(site: Path, *, for_reconstruction: bool = False) -> tuple[
     t0 = time.perf_counter()
     scene = load_scene(site)
     if for_reconstruction:
-        scene = dataclasses.replace(scene, plan=scene.plan.model_copy(update={"for_reconstruction": True}))
+        scene = scene.with_plan(for_reconstruction=True)
     survey = plan_survey(scene)
     return recon.survey_poses(survey), time.perf_counter() - t0
 

@@ -9,6 +9,7 @@ file itself.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +70,11 @@ class Scene:
                 None,
             )
             object.__setattr__(self, "site_model", model)
+
+    def with_plan(self, **settings: object) -> Scene:
+        """The same scene planned with other settings (e.g. ``for_reconstruction=False``): how the
+        benchmark and the tests compare plans of one site without rewriting its file."""
+        return dataclasses.replace(self, plan=self.plan.model_copy(update=settings))
 
     @property
     def base_m(self) -> float:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import json
 import math
 import subprocess
@@ -64,7 +62,7 @@ def test_the_view_graph_joins_roof_and_walls_and_a_plan_without_bridges_splits()
     """One component with the bridge ring; the same survey without it falls into walls and roof
     (the failure the reconstruction check measured), which the graph must show."""
     plain = load_scene(BOX_SITE)
-    scene = dataclasses.replace(plain, plan=plain.plan.model_copy(update={"for_reconstruction": True}))
+    scene = plain.with_plan(for_reconstruction=True)
     survey = plan_details(scene).survey
     graph = survey_viewgraph(survey, scene)
     assert len(graph.components) == 1
