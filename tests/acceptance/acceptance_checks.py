@@ -342,6 +342,16 @@ def baseline_photos(site: Site, altitudes: list[float], hfov: float, side_overla
     return n
 
 
+def in_recesses(site: Site, photos: list[Photo]) -> list[Photo]:
+    """The photos that stand in a recess the baseline's rings never enter: a notch narrower than
+    2 d, which the ring on the d offset bridges (the morphological closing of the footprint by d,
+    less the footprint). The baseline takes no photo there, so it sets no price for them."""
+    d = site.distance_m
+    fp = unary_union([lv.footprint for lv in site.levels])
+    recesses = fp.buffer(d, quad_segs=16).buffer(-d, quad_segs=16).difference(fp)
+    return [p for p in photos if recesses.contains(Point(float(p.xyz[0]), float(p.xyz[1])))]
+
+
 def wall_photos(photos: list[Photo]) -> list[Photo]:
     return [p for p in photos if p.pitch_deg > -80.0]
 

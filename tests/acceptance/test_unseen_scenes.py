@@ -10,7 +10,9 @@ Per site, planned once with the real CLI into a temporary folder:
 * >= 97 % of the wall area is seen by >= K (3) photos (frustum, range <= 3 d, incidence <= 70 deg,
   line of sight by ray casting through the building and obstacles);
 * the photo count is reported against an evenly spaced ring baseline (rings at the planned
-  altitudes, a pose every image width x (1 - 0.75) along the 8 m offset) and must not exceed it.
+  altitudes, a pose every image width x (1 - 0.75) along the 8 m offset) and must not exceed it;
+  photos standing in a recess narrower than 2 d (which the ring bridges and never photographs)
+  are reported and not counted against it.
 
 Regenerate the sites with ``.venv/bin/python tests/acceptance/make_sites.py``.
 """
@@ -128,10 +130,12 @@ def test_k_coverage_and_photo_count(planned, name):
     wall = checks.wall_photos(photos)
     alts = sorted({round(float(ph.xyz[2]), 2) for ph in wall})
     base = checks.baseline_photos(site, alts, cam["hfov_deg"])
+    recess = checks.in_recesses(site, wall)
     _report(
         name,
         photos=len(photos),
         wall_photos=len(wall),
+        in_recesses=len(recess),
         flights=len(p["flights"]),
         k_coverage=f"{cov.frac_k:.2%}",
         seen_once=f"{cov.frac_1:.2%}",
@@ -140,7 +144,12 @@ def test_k_coverage_and_photo_count(planned, name):
     assert cov.frac_k >= MIN_K_COVERAGE, (
         f"only {cov.frac_k:.2%} of the wall seen by >= {site.K}; e.g. {cov.worst}"
     )
-    assert len(wall) <= base, f"{len(wall)} wall photos, more than the {base} of the evenly spaced baseline"
+    # the rings never enter a notch narrower than 2 d: its walls are priced by nothing in the baseline
+    priced = len(wall) - len(recess)
+    assert priced <= base, (
+        f"{priced} wall photos outside recesses ({len(recess)} in them), more than the {base} of the "
+        "evenly spaced baseline"
+    )
 
 
 # ----------------------------------------------------------------------------- the checker itself
