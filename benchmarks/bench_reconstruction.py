@@ -1,7 +1,7 @@
 """Reconstruction benchmark: archcapture's plan against independent baseline surveys, by real SfM.
 
 Run: ``make bench-reconstruction`` or ``.venv/bin/python benchmarks/bench_reconstruction.py
-[--sites synthetic-box,...] [--plans archcapture,uniform,nadir] [--priors mapper,none] [--ideal]
+[--sites synthetic-box,...] [--plans archcapture,coverage,uniform,nadir] [--priors mapper,none] [--ideal]
 [--width 1200] [--json] [--out FILE.json] [--markdown FILE.md] [--img DIR] [--keep DIR]``.
 
 For every site it renders the photos of each plan of the ground truth, reconstructs them with
@@ -9,9 +9,10 @@ pycolmap and measures them with ``reconstruction.reconstruct_poses``, the code b
 ``archcapture reconstruct``, realistic by default (photos at the planned poses plus an execution
 error, GNSS-like priors, sun and sensor noise; ``--ideal``: the old exact check):
 
-* ``archcapture``: the planner's survey (``planning.pipeline.plan_survey``);
-* ``reconstruction``: the same with ``plan.for_reconstruction`` (view windows, bridge rings,
-  joined chains);
+* ``archcapture``: the planner's survey (``planning.pipeline.plan_survey``), planned for
+  reconstruction as by default (view windows, bridge rings, joined chains);
+* ``coverage``: the same site with ``plan.for_reconstruction: false``, the fewest photos that give
+  every patch K views (the planner's default until 2026-12);
 * ``uniform``: what practitioners fly, built from the site file alone (``baselines.uniform_survey``:
   level orbit layers at the site's distance and vertical overlap, a photo every 10 deg / 75 %
   frontal overlap, a 45 deg orbit over the roof edge, a nadir roof grid at 75/60, unflyable
@@ -66,7 +67,7 @@ SITES: dict[str, Callable[[Path], Path]] = {
     "denhaag-3dbag-row": lambda _tmp: EXAMPLES / "denhaag-3dbag-row/site.yaml",  # crowded DSM
     "helsinki-lasipalatsi-dsm": lambda _tmp: EXAMPLES / "helsinki-lasipalatsi-dsm/site.yaml",  # crowded DSM
 }
-PLANS = ("archcapture", "reconstruction", "uniform", "nadir")
+PLANS = ("archcapture", "coverage", "uniform", "nadir")
 PRIORS = ("mapper", "none")
 THRESHOLDS_M = (0.05, 0.1, 0.2, 0.5)  # UrbanScene3D-style completeness thresholds (issue 18)
 SFM_SEED = 0  # pycolmap's random seed
@@ -74,13 +75,11 @@ CHECK_SEED = 0  # the check's seed: textures, execution error, GNSS error of the
 
 
 # ----------------------------------------------------------------------------- the plans
-def archcapture_poses(site: Path, *, for_reconstruction: bool = False) -> tuple[list[PhotoPose], float]:
+def archcapture_poses(site: Path, *, for_reconstruction: bool = True) -> tuple[list[PhotoPose], float]:
     """The planner's photos in flying order, and the seconds it took to plan them
-    (``for_reconstruction``: the opt-in plan for one model, docs/planning.md)."""
+    (``for_reconstruction`` False: the coverage plan, docs/planning.md)."""
     t0 = time.perf_counter()
-    scene = load_scene(site)
-    if for_reconstruction:
-        scene = scene.with_plan(for_reconstruction=True)
+    scene = load_scene(site).with_plan(for_reconstruction=for_reconstruction)
     survey = plan_survey(scene)
     return recon.survey_poses(survey), time.perf_counter() - t0
 
@@ -89,8 +88,8 @@ def plan_poses(site: Path, geo: SiteGeometry, plans: tuple[str, ...]) -> dict[st
     """Every plan's photos, with its flight time estimate and (baselines) the photos dropped."""
     out: dict[str, dict[str, Any]] = {}
     for plan in plans:
-        if plan in ("archcapture", "reconstruction"):
-            poses, seconds = archcapture_poses(site, for_reconstruction=plan == "reconstruction")
+        if plan in ("archcapture", "coverage"):
+            poses, seconds = archcapture_poses(site, for_reconstruction=plan == "archcapture")
             extra: dict[str, Any] = {"plan_s": round(seconds, 1)}
         else:
             baseline: Baseline = uniform_survey(geo) if plan == "uniform" else nadir_survey(geo)
@@ -213,7 +212,7 @@ def summary(results: dict[str, Any]) -> str:
     """Issue 18's Done-when, site by site: archcapture against the uniform survey."""
     lines = []
     for site, plans in results.items():
-        for ours in ("archcapture", "reconstruction"):
+        for ours in ("archcapture", "coverage"):
             if ours in plans and "uniform" in plans:
                 lines += _goals(site, ours, plans[ours], plans["uniform"])
     return "\n".join(lines)
@@ -247,7 +246,7 @@ def pictures(results: dict[str, Any], img: Path, sites_tmp: Path) -> list[Path]:
 
     img.mkdir(parents=True, exist_ok=True)
     written = []
-    colours = {"archcapture": "tab:red", "reconstruction": "tab:purple", "uniform": "tab:blue", "nadir": "tab:green"}
+    colours = {"archcapture": "tab:purple", "coverage": "tab:red", "uniform": "tab:blue", "nadir": "tab:green"}
     for site, plans in results.items():
         geo = read_site(SITES[site](sites_tmp))
         fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.5))

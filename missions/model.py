@@ -123,8 +123,11 @@ class PlanSettings(_Frozen):
     distance_m: float = Field(default=8.0, gt=1.0, le=100.0, description="flight distance from the wall")
     vertical_overlap: float = Field(default=0.7, ge=0.0, lt=0.95)
     for_reconstruction: bool = Field(
-        default=False,
-        description="plan for one SfM model (view windows, bridge rings, joined chains; docs/planning.md); opt-in",
+        default=True,
+        description=(
+            "plan for one SfM model: view windows, bridge rings, joined chains (docs/planning.md); "
+            "false: the coverage plan, the fewest photos that give every patch K views (inspection)"
+        ),
     )
     max_view_angle_deg: float = Field(default=30.0, ge=0.0, le=89.0, description="heading freedom from path normal")
     max_incidence_deg: float = Field(default=70.0, gt=0.0, lt=90.0)

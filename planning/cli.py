@@ -89,6 +89,7 @@ def plan_settings(base: PlanSettings, args: argparse.Namespace) -> PlanSettings:
         "seed": args.seed,
         "visibility_model": args.visibility,
         "photos_per_mission": args.photos_per_mission,
+        "for_reconstruction": False if args.coverage else None,
     }
     updates = {k: v for k, v in updates.items() if v is not None}
     try:
@@ -257,6 +258,12 @@ def register(
     parser.add_argument("--seed", type=int, help="random seed (GA)")
     parser.add_argument("--visibility", choices=("strict", "paper"), help="visibility model")
     parser.add_argument("--photos-per-mission", type=int, help="fixed N per mission for greedy/exact/ga")
+    parser.add_argument(
+        "--coverage",
+        action="store_true",
+        help="the coverage plan (plan.for_reconstruction: false): the fewest photos that give every "
+        "wall patch K views, for inspection; predicted to fall into several SfM models",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars or stage lines")
     parser.add_argument(
         "--no-evaluate", action="store_true", help="skip the independent 3-D check in the report"

@@ -87,7 +87,9 @@ def test_every_flown_leg_keeps_the_clearance(w, h, height, trees) -> None:
 
 @pytest.mark.parametrize("scene_fn", [l_scene, u_scene, setback_scene, neighbour_scene])
 def test_coverage_and_photo_bars_under_the_independent_check(scene_fn) -> None:
-    scene = scene_fn()
+    """The coverage plan (``for_reconstruction: false``): K views of every patch with at most 80 %
+    of the evenly spaced ring's photos."""
+    scene = scene_fn(for_reconstruction=False)
     survey = plan_survey(scene)
     _assert_contract(survey)
     ours = evaluate_survey(survey, scene)
@@ -129,11 +131,12 @@ def test_a_plan_for_reconstruction_adds_no_photo_in_a_narrow_gap() -> None:
     """The photos added for matching (view windows, joins) stand min clearance + GNSS error clear:
     in the neighbour's 7 m gap there is room for min clearance only, and a drift pushes a photo
     taken there towards a wall. So the plan for reconstruction has no more photos in that margin
-    than the default plan, whose K views of the gap's walls it keeps."""
-    default, scene = neighbour_scene(), neighbour_scene(for_reconstruction=True)
-    survey, plain = plan_survey(scene), plan_survey(default)
+    than the coverage plan, whose K views of the gap's walls it keeps."""
+    coverage, scene = neighbour_scene(for_reconstruction=False), neighbour_scene()
+    survey, plain = plan_survey(scene), plan_survey(coverage)
+    assert survey.plan.for_reconstruction  # the default
     assert len(survey.photo_ids) > len(plain.photo_ids)  # it did add photos
-    assert _photos_in_gnss_margin(survey, scene) <= _photos_in_gnss_margin(plain, default)
+    assert _photos_in_gnss_margin(survey, scene) <= _photos_in_gnss_margin(plain, coverage)
     assert evaluate_survey(survey, scene).fraction(scene.plan.k) >= 0.99
 
 

@@ -119,9 +119,33 @@ def test_plan_writes_viewgraph_json(tmp_path: Path) -> None:
     assert "Predicted view graph" in (out / "report.md").read_text()
 
 
-def test_the_default_plan_of_the_box_is_predicted_to_split() -> None:
-    """The plan without ``for_reconstruction`` (K-coverage alone) splits into walls and roof: the two
-    models the reconstruction benchmark measured (33 + 16 photos), which the graph must predict."""
-    scene = load_scene(BOX_SITE)
+def test_the_coverage_plan_of_the_box_is_predicted_to_split() -> None:
+    """The coverage plan (``for_reconstruction: false``, K-coverage alone) splits into walls and
+    roof: the two models the reconstruction benchmark measured (33 + 16 photos), which the graph
+    must predict."""
+    scene = load_scene(BOX_SITE).with_plan(for_reconstruction=False)
     graph = survey_viewgraph(plan_details(scene).survey, scene)
     assert len(graph.components) >= 2
+
+
+def test_plan_is_for_reconstruction_by_default_and_coverage_on_request(tmp_path: Path) -> None:
+    """``archcapture plan`` of the box: by default one predicted model; ``--coverage`` the fewest
+    photos for K views, which the view graph predicts to split."""
+    graphs = {}
+    for name, extra in (("default", []), ("coverage", ["--coverage"])):
+        out = tmp_path / name
+        command = ["plan", str(BOX_SITE), "-o", str(out), "--report", "fast", *extra]
+        run = subprocess.run(
+            [sys.executable, "-m", "archcapture", *command],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert run.returncode == 0, run.stderr
+        graphs[name] = json.loads((out / "viewgraph.json").read_text())
+        survey = json.loads((out / "survey.json").read_text())
+        assert survey["plan"]["for_reconstruction"] is (name == "default")
+    assert len(graphs["default"]["components"]) == 1
+    assert len(graphs["coverage"]["components"]) >= 2
+    assert len(graphs["coverage"]["nodes"]) < len(graphs["default"]["nodes"])
