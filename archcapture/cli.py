@@ -122,6 +122,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"archcapture {args.command}: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:
+        # numpy's allocation failures (a texture atlas, a raster of a huge site): one line, not a traceback
+        hint = "a smaller site or --width may fit"
+        print(f"archcapture {args.command}: error: out of memory ({hint})", file=sys.stderr)
+        return 1
     except BrokenPipeError:
         # The reader went away (``archcapture check ... | head``): not an error of ours.
         devnull = os.open(os.devnull, os.O_WRONLY)

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import trimesh
 
 from missions.errors import ArchcaptureError
 from missions.model import Camera
@@ -52,6 +53,11 @@ BUILDING_PX_PER_M = 100.0  # texels per metre on the building and obstacles: the
 BUILDING_TILE_M = 4.0
 GROUND_PX_PER_M = 25.0  # the ground is seen from farther and matters less
 GROUND_TILE_M = 20.0
+# Trees and neighbours farther than this from the building's bounding box are seen from tens of
+# metres (a photo's pixel covers ~4 cm at 30 m) and get the ground's texel density: at the
+# building's, a city block of neighbours (Kamppi: 28 buildings round a 300 m square) needed
+# 24 GB of atlases and the machine killed the check.
+NEAR_M = 20.0
 Z_NEAR_M = 0.3
 Z_FAR_M = 400.0
 SKY_RGB = (0.55, 0.7, 0.9)
@@ -232,6 +238,24 @@ def _context() -> Any:
         ) from exc
 
 
+def split_near(
+    mesh: trimesh.Trimesh, bounds: FloatArray, reach_m: float
+) -> tuple[trimesh.Trimesh | None, trimesh.Trimesh | None]:
+    """``mesh``'s faces within ``reach_m`` (horizontally) of the box ``bounds``, and the rest
+    (None for an empty side): what is textured at the building's density and what at the ground's."""
+    centres = np.asarray(mesh.triangles_center)[:, :2]
+    lo, hi = np.asarray(bounds, dtype=float)[0, :2], np.asarray(bounds, dtype=float)[1, :2]
+    gap = np.linalg.norm(np.maximum(np.maximum(lo - centres, centres - hi), 0.0), axis=1)
+    near = gap <= reach_m
+
+    def part(mask: npt.NDArray[np.bool_]) -> trimesh.Trimesh | None:
+        if not mask.any():
+            return None
+        return trimesh.Trimesh(vertices=mesh.vertices, faces=np.asarray(mesh.faces)[mask], process=False)
+
+    return part(near), part(~near)
+
+
 class Renderer:
     """An offscreen renderer of one ground truth; a context manager (it holds a GL context)."""
 
@@ -254,7 +278,9 @@ class Renderer:
             layers = [(truth.building, BUILDING_PX_PER_M, BUILDING_TILE_M, texture == "windows")]
             others = [*truth.obstacles, *truth.surroundings]
             if others:
-                layers.append((concatenate(others), BUILDING_PX_PER_M, BUILDING_TILE_M, False))
+                near, far = split_near(concatenate(others), truth.building_bounds, NEAR_M)
+                layers += [(near, BUILDING_PX_PER_M, BUILDING_TILE_M, False)] if near is not None else []
+                layers += [(far, GROUND_PX_PER_M, GROUND_TILE_M, False)] if far is not None else []
             layers.append((truth.ground, GROUND_PX_PER_M, GROUND_TILE_M, False))
             for index, (mesh, density, tile_m, windows) in enumerate(layers):
                 parts = texture_mesh(

@@ -78,8 +78,10 @@ def noise_image(height_px: int, width_px: int, seed: int) -> npt.NDArray[np.uint
             grid = Image.fromarray(rng.standard_normal((rows, cols)).astype(np.float32), mode="F")
             up = np.asarray(grid.resize((cols * cell, rows * cell), Image.Resampling.BICUBIC))
             total[:, :, channel] += up[:height_px, :width_px] * weight
-    lo, hi = np.percentile(total[::7, ::7], (1, 99))
-    return np.asarray(np.clip((total - lo) * (255.0 / (hi - lo)), 0, 255), dtype=np.uint8)
+    lo, hi = (np.float32(q) for q in np.percentile(total[::7, ::7], (1, 99)))
+    total -= lo  # in place, in float32: an 8192 px atlas is 0.8 GB as float32, twice that as float64
+    total *= np.float32(255.0) / (hi - lo)
+    return np.clip(total, 0, 255, out=total).astype(np.uint8)
 
 
 def _facet_keys(

@@ -382,3 +382,50 @@ def test_a_flown_run_is_rendered_at_the_true_poses_of_its_truth_log(tmp_path: Pa
     notes = [line for line in done.stderr.splitlines() if "truth log" in line]
     assert len(notes) == 1 and str(alone) in notes[0], done.stderr[-2000:]
     assert json.loads(done.stdout)["settings"]["true_poses"] == "flown+error"
+
+
+def test_far_surroundings_are_split_off_for_the_coarser_texture() -> None:
+    """A neighbour 60 m away is textured at the ground's density, a tree 5 m away at the
+    building's: at the building's density a city block of neighbours took 24 GB (Kamppi)."""
+    import trimesh
+
+    from reconstruction.render import NEAR_M, split_near
+
+    tree = trimesh.creation.box(extents=(2, 2, 6))
+    tree.apply_translation([9, 0, 3])
+    neighbour = trimesh.creation.box(extents=(20, 20, 15))
+    neighbour.apply_translation([74, 0, 7.5])
+    bounds = np.array([[-4.0, -3.0, 0.0], [4.0, 3.0, 4.0]])
+    near, far = split_near(trimesh.util.concatenate([tree, neighbour]), bounds, NEAR_M)
+    assert near is not None and far is not None
+    assert len(near.faces) == len(tree.faces) and len(far.faces) == len(neighbour.faces)
+    assert near.bounds[1, 0] < 11.0 and far.bounds[0, 0] > 60.0
+    only_near, nothing = split_near(tree, bounds, NEAR_M)
+    assert nothing is None and only_near is not None and len(only_near.faces) == len(tree.faces)
+
+
+def test_running_out_of_memory_is_one_line_not_a_traceback(tmp_path: Path) -> None:
+    """The check of a city-block site under a 3 GB address-space limit: one line, exit 1."""
+    import resource
+
+    site = Path(__file__).resolve().parents[2] / "examples" / "sites" / "helsinki-kamppi" / "site.yaml"
+    done = run_cli("plan", site, "-o", tmp_path / "plan", "--report", "none", "--no-progress")
+    assert done.returncode == 0, done.stderr[-2000:]
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))
+
+    survey = tmp_path / "plan" / "survey.json"
+    args = ["reconstruct", str(survey), "-o", str(tmp_path / "rec"), "--width", "400"]
+    done = subprocess.run(
+        [sys.executable, "-m", "archcapture", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=limit,
+    )
+    assert done.returncode == 1, done.stderr[-2000:]
+    assert "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines()[-1] == (
+        "archcapture reconstruct: error: out of memory (a smaller site or --width may fit)"
+    )
