@@ -316,7 +316,7 @@ def write_report(
         names,
         scene.site_model.summary(),
         unseen,
-        summary_lines(graph) if graph is not None else None,
+        summary_lines(graph, plan.for_reconstruction) if graph is not None else None,
     )
     path.write_text(text, encoding="utf-8")
     return path

@@ -171,12 +171,23 @@ def write_viewgraph(graph: ViewGraph, path: Path) -> None:
     path.write_text(json.dumps(graph.as_json(), indent=1) + "\n", encoding="utf-8")
 
 
-def summary_lines(graph: ViewGraph) -> list[str]:
-    """The report's section on the view graph: components, weakest links and where they are."""
+def summary_lines(graph: ViewGraph, for_reconstruction: bool = True) -> list[str]:
+    """The report's section on the view graph: components, weakest links and where they are; for
+    the coverage plan, a line saying that it was not planned for one model."""
     n = len(graph.ids)
+    mode = (
+        []
+        if for_reconstruction
+        else [
+            "This is the coverage plan (`plan.for_reconstruction: false`): the fewest photos for K "
+            "views, not planned for one model; the default plan is.",
+            "",
+        ]
+    )
     lines = [
         "## Predicted view graph (will Structure from Motion make one model?)",
         "",
+        *mode,
         f"Photos are joined where both see >= {MIN_SHARED_SAMPLES} of the same 1 m surface samples "
         f"(>= {MIN_SHARED_FRACTION:.0%} of the smaller one's) and their view directions differ by "
         f"<= {MAX_EDGE_ANGLE_DEG:.0f} deg (`planning.viewgraph`; `viewgraph.json`).",

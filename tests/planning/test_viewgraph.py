@@ -144,6 +144,8 @@ def test_plan_is_for_reconstruction_by_default_and_coverage_on_request(tmp_path:
         )
         assert run.returncode == 0, run.stderr
         graphs[name] = json.loads((out / "viewgraph.json").read_text())
+        said = "This is the coverage plan" in (out / "report.md").read_text()
+        assert said is (name == "coverage")
         survey = json.loads((out / "survey.json").read_text())
         assert survey["plan"]["for_reconstruction"] is (name == "default")
     assert len(graphs["default"]["components"]) == 1
