@@ -86,13 +86,20 @@ def _settings(args: argparse.Namespace, **extra: object) -> ExecutorSettings:
 
 
 def _run_async(coro: object) -> object:
-    """Run ``coro``; SIGTERM cancels it like Ctrl-C so services stop cleanly."""
+    """Run ``coro``; SIGTERM and SIGINT (Ctrl-C) cancel it so services stop cleanly.
+
+    SIGINT gets its own handler too: a process started in the background of a script (``serve &``,
+    a test harness, some supervisors) inherits SIGINT *ignored*, and then neither Python's
+    KeyboardInterrupt nor asyncio.run's handler is installed: ``serve`` never stopped on SIGINT
+    (PX4 serve test: still running 30 s after it).
+    """
 
     async def main() -> object:
         task = asyncio.current_task()
         loop = asyncio.get_running_loop()
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(signal.SIGTERM, lambda: task.cancel() if task else None)
+        for stop_signal in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(stop_signal, lambda: task.cancel() if task else None)
         try:
             return await coro  # type: ignore[misc]
         except asyncio.CancelledError:

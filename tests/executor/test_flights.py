@@ -866,6 +866,37 @@ def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path, noise
         assert "Traceback" not in stderr
 
 
+def test_serve_stops_on_ctrl_c_even_when_started_with_sigint_ignored(tmp_path: Path) -> None:
+    """PX4 serve test: SIGINT left ``serve`` running (killed after 30 s). A process started in the
+    background of a script inherits SIGINT ignored; serve's stop contract (SIGTERM or Ctrl-C) must
+    hold there too: it exits at once with 0."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    missions, runs = tmp_path / "missions", tmp_path / "runs"
+    missions.mkdir()
+    with simulator_for(survey) as sim:
+        inherited = signal.signal(signal.SIGINT, signal.SIG_IGN)  # what `serve &` in a script gets
+        try:
+            serve = _start_serve(missions, runs, sim)
+        finally:
+            signal.signal(signal.SIGINT, inherited)
+        try:
+            _wait_idle(runs / "control.sock")
+            stopped = time.monotonic()
+            serve.send_signal(signal.SIGINT)
+            code = serve.wait(15)
+            stop_s = time.monotonic() - stopped
+        finally:
+            if serve.poll() is None:
+                serve.kill()
+                serve.wait()
+            stderr = serve.stderr.read() if serve.stderr else ""
+            if serve.stderr:
+                serve.stderr.close()
+    assert code == 0, stderr
+    assert stop_s < 5.0, f"SIGINT took {stop_s:.1f} s"
+    assert "Traceback" not in stderr
+
+
 @run_async
 async def test_refused_commands_are_retried_then_stop_safely(tmp_path: Path) -> None:
     """A denied arm and a failed upload are retried; an upload that keeps failing stops on the ground."""
