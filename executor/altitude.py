@@ -26,7 +26,7 @@ from executor.link import Link
 from missions.errors import FlightError
 from missions.model import Survey
 
-__all__ = ["align_home_altitude", "height_above_home_m", "planned_amsl_m"]
+__all__ = ["align_home_altitude", "planned_amsl_m", "planned_height_m"]
 
 log = logging.getLogger("executor.altitude")
 
@@ -42,24 +42,18 @@ def planned_amsl_m(survey: Survey, relative_altitude_m: float) -> float:
     return survey.takeoff.altitude_amsl_m + relative_altitude_m
 
 
-def height_above_home_m(amsl_m: float, home_amsl_m: float, reported_m: float) -> float:
-    """A capture's height above home (the plan's frame) from its AMSL altitude.
+def planned_height_m(survey: Survey, amsl_m: float) -> float:
+    """An AMSL altitude as a height above the plan's take-off point (the inverse of
+    :func:`planned_amsl_m`): the height a geotag records.
 
-    PX4's CAMERA_IMAGE_CAPTURED.relative_alt is *not* the height above home: it is
-    ``camera_capture.ground_distance`` = global altitude - EKF2's terrain estimate
-    (camera_feedback.cpp, CAMERA_IMAGE_CAPTURED.hpp). On PX4 SITL that differed from AMSL - home by
-    up to 1.1 m, and over a roof it is the height above the roof. The AMSL altitude of the same
-    message is the vehicle's estimate in the frame the mission is flown in, so the height above home
-    is AMSL - home; ``reported_m`` only stands in while home is not known yet.
-
-    >>> round(height_above_home_m(512.4, 488.0, 23.1), 2)
-    24.4
-    >>> height_above_home_m(512.4, float("nan"), 23.1)
-    23.1
+    Not PX4's CAMERA_IMAGE_CAPTURED.relative_alt, which is ``camera_capture.ground_distance`` =
+    altitude - EKF2's terrain estimate (camera_feedback.cpp, CAMERA_IMAGE_CAPTURED.hpp): on PX4
+    SITL it was up to 1.1 m off, and over a roof it is the height above the roof. Nor the height
+    above PX4's home, whose AMSL altitude follows EKF2's height resets in flight (it moved by 2.3 m
+    within one flight on PX4 SITL). The capture's AMSL altitude is the vehicle's estimate in the
+    plan's frame; the plan's take-off AMSL is fixed.
     """
-    if math.isfinite(amsl_m) and math.isfinite(home_amsl_m):
-        return amsl_m - home_amsl_m
-    return reported_m
+    return amsl_m - survey.takeoff.altitude_amsl_m
 
 
 async def align_home_altitude(

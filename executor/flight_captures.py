@@ -13,7 +13,7 @@ from pathlib import PurePosixPath
 from typing import Literal
 
 from executor.abort import gimbal_state_before, remainder_items
-from executor.altitude import height_above_home_m, planned_amsl_m
+from executor.altitude import planned_amsl_m, planned_height_m
 from executor.attribution import CaptureView, PhotoSlot, match_capture, nearest_photo
 from executor.flight_state import (
     RECOVER_WAIT_S,
@@ -105,9 +105,7 @@ class CaptureSteps(FlightState):
         f = capture_fields(cap.fields)
         lat, lon = float(f["latitude_deg"] or 0.0), float(f["longitude_deg"] or 0.0)
         snap = cap.snapshot
-        rel = height_above_home_m(
-            float(f["altitude_amsl_m"] or 0.0), snap.home_altitude_m, float(f["relative_altitude_m"] or 0.0)
-        )
+        rel = planned_height_m(self.survey, float(f["altitude_amsl_m"] or 0.0))
         if lat == 0.0 and lon == 0.0:
             lat, lon, rel = snap.latitude_deg, snap.longitude_deg, snap.relative_altitude_m
         gimbal_yaw = snap.gimbal_yaw_deg if math.isfinite(snap.gimbal_yaw_deg) else 0.0
@@ -271,7 +269,7 @@ class CaptureSteps(FlightState):
             amsl, rel = snap.absolute_altitude_m, snap.relative_altitude_m
         else:
             amsl = float(f["altitude_amsl_m"] or 0.0)
-            rel = height_above_home_m(amsl, snap.home_altitude_m, float(f["relative_altitude_m"] or 0.0))
+            rel = planned_height_m(self.survey, amsl)
         heading = snap.heading_deg
         gimbal_yaw = snap.gimbal_yaw_deg if math.isfinite(snap.gimbal_yaw_deg) else 0.0
         cam_roll, cam_pitch, cam_yaw = _camera_attitude(cap.fields.get("q"), snap, gimbal_yaw)

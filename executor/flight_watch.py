@@ -24,6 +24,13 @@ from missions.mavlink_items import Command as Cmd
 
 __all__ = ["WatchSteps"]
 
+DIGICAM_CONTROL = 203  # MAV_CMD_DO_DIGICAM_CONTROL; param5 = 1: one shot
+DIGICAM_SHOOT: list[float | None] = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+ACCEPTED = 0
+SHUTTER_ACK_S = 2.0
+SKIP_TRIES = 3
+SKIP_CONFIRM_S = 1.0
+
 
 class WatchSteps(FlightState):
     """Flying and watching."""
@@ -102,7 +109,7 @@ class WatchSteps(FlightState):
 
     async def _shoot_at_pose(self) -> None:
         """The vehicle holds at a photo's waypoint inside the pose tolerance: photograph now
-        (MISSION_SET_CURRENT to its capture item) rather than when PX4's hold ends."""
+        (MAV_CMD_DO_DIGICAM_CONTROL, then a jump past its capture item) rather than when PX4's hold ends."""
         if not self.options.precise_capture or self._stalled is not None:
             return
         snap = self.link.snapshot
@@ -116,6 +123,8 @@ class WatchSteps(FlightState):
             s
             for s in self._slots
             if s.capture_seq > self._track.last_reached and s.photo_id not in self._track.captured and s.photo_id not in done
+            # the jump past the capture item must skip nothing else (missions.mavlink_items: always so)
+            and s.capture_seq == s.waypoint_seq + 1
         ]
         vehicle_s = self.link.vehicle_time_s()
         now = time.monotonic()
@@ -147,13 +156,40 @@ class WatchSteps(FlightState):
         self._track.watches.setdefault(
             slot.photo_id, _PhotoWatch(slot.photo_id, time.monotonic() + self.options.miss_grace_s)
         )
-        # MISSION_SET_CURRENT, sent exactly once (a re-sent one would shoot again, wherever the
-        # vehicle is by then). Lost: PX4 shoots when its hold ends.
         self._gate.lag.shot_sent(slot.photo_id, self.link.vehicle_time_s())
+        if await self._shutter_now(slot.photo_id):
+            await self._skip_capture_item(slot.waypoint_seq, slot.capture_seq)
+
+    async def _shutter_now(self, photo_id: str) -> bool:
+        """MAV_CMD_DO_DIGICAM_CONTROL (shoot): PX4's camera_trigger takes it in any mode, a mission
+        hold included, and the capture message carries the position at that instant
+        (camera_trigger.cpp, camera_feedback.cpp). Sent once, never again (a repeat would be a second
+        photo); refused or lost, PX4 shoots when its hold ends. (The jump to the mission's own capture
+        item that the simulator took, MISSION_SET_CURRENT, went unconfirmed on PX4 1.17.)"""
         try:
-            await self.link.set_mission_current_once(slot.capture_seq)
+            result = await self.link.send_command_long(DIGICAM_CONTROL, DIGICAM_SHOOT, timeout_s=SHUTTER_ACK_S)
         except FlightError as exc:
-            log.warning("shoot at the pose of %s: %s (the photo is taken when the hold ends)", slot.photo_id, exc.message)
+            log.warning("shoot at the pose of %s: %s (the photo is taken when the hold ends)", photo_id, exc.message)
+            return False
+        if result != ACCEPTED:
+            log.warning("shoot at the pose of %s refused (result %d): taken when the hold ends", photo_id, result)
+            return False
+        return True
+
+    async def _skip_capture_item(self, waypoint_seq: int, capture_seq: int) -> None:
+        """End the hold past the mission's own capture item (MISSION_SET_CURRENT to the item after
+        it) so the photo just taken is not taken again. The jump is re-sent while PX4 still names the
+        waypoint (idempotent: it only ever skips that one capture item); if it never takes, the hold
+        ends by itself and the second capture is marked a duplicate."""
+        for _ in range(SKIP_TRIES):
+            try:
+                await self.link.set_mission_current_once(capture_seq + 1)
+                await self.link.wait_for(
+                    lambda s: s.mission_current != waypoint_seq, timeout_s=SKIP_CONFIRM_S, what="the jump past the capture"
+                )
+                return
+            except FlightError as exc:
+                log.warning("skip the capture item %d: %s", capture_seq, exc.message)
 
     async def _check_return_stall(self) -> None:
         """The safe way home can stall too: then the autopilot's own RTL brings the vehicle back,

@@ -13,9 +13,10 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
 * while the vehicle holds there the executor watches its own estimate (position, height AMSL in
   the plan's frame, heading, velocity) and, once the pose it will have at the shutter (moved on along
   its velocity by the sample's age plus the learned :class:`ShutterLag`) is inside the widening
-  :class:`PoseTolerance`, sets the mission to the waypoint's IMAGE_START_CAPTURE item
-  (MISSION_SET_CURRENT): the simulator shoots at once and goes on (PX4 1.17 does not yet: see
-  docs/executor.md);
+  :class:`PoseTolerance`, shoots with MAV_CMD_DO_DIGICAM_CONTROL (PX4's camera_trigger takes it
+  during the hold) and then jumps past the waypoint's own IMAGE_START_CAPTURE item
+  (MISSION_SET_CURRENT to the item after it), so the hold ends and the photo is taken once
+  (executor.flight_watch; docs/executor.md);
 * if that never happens (a long gust), the executor shoots when ``max_wait_s`` is over (vehicle time:
   a fast-time simulator runs faster than the executor's clock); with the executor gone (kill -9, a
   hand-over) PX4 shoots after ``unattended_hold_s`` and flies on;

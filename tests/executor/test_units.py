@@ -319,7 +319,6 @@ def test_docstring_examples_run() -> None:
 
     names = (
         "abort",
-        "altitude",
         "attribution",
         "control",
         "flight",
@@ -338,7 +337,7 @@ def test_docstring_examples_run() -> None:
         module = importlib.import_module(f"executor.{name}")
         result = doctest.testmod(module)
         assert result.failed == 0, name
-        if name in ("abort", "altitude", "attribution", "flight_state", "precision", "link", "geotags", "mavsdk_log", "watchdog"):
+        if name in ("abort", "attribution", "flight_state", "precision", "link", "geotags", "mavsdk_log", "watchdog"):
             assert result.attempted > 0, name
 
 

@@ -56,7 +56,6 @@ def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
     assert sorted(line.split()[0] for line in lines[1:]) == sorted(row["file_name"] for row in tags)
     assert len({row["file_name"] for row in tags}) == len(tags)
     horizontal, vertical, distance = [], [], []
-    homes: dict[str, list[float]] = {}
     for row in tags:
         plan = survey.photos[row["photo_id"]]
         lat, lon = float(row["latitude_deg"]), float(row["longitude_deg"])
@@ -66,12 +65,10 @@ def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
         # 1.1 m off the AMSL one here, so the test reads the capture's AMSL altitude.
         vertical.append(abs(float(row["altitude_amsl_m"]) - (survey.takeoff_amsl_m + plan["relative_altitude_m"])))
         distance.append(math.hypot(horizontal[-1], vertical[-1]))
-        homes.setdefault(row["flight"], []).append(float(row["altitude_amsl_m"]) - float(row["relative_altitude_m"]))
-    # The geotags' height is above one home per flight (AMSL - height the same for every photo of a
-    # flight, to the mm the CSV keeps), not PX4's height over its terrain estimate, which wanders by
-    # a metre within a flight.
-    for flight, implied in homes.items():
-        assert max(implied) - min(implied) < 0.01, f"flight {flight}: heights not above one home {implied}"
+        # The geotag's height is above the plan's take-off point (its AMSL altitude in the plan's
+        # frame), not PX4's relative_alt (height over its terrain estimate, which wanders by a metre).
+        above_takeoff = float(row["altitude_amsl_m"]) - survey.takeoff_amsl_m
+        assert abs(float(row["relative_altitude_m"]) - above_takeoff) < 0.001, (row["photo_id"], above_takeoff)
     worst = max(range(len(tags)), key=lambda i: horizontal[i])
     assert horizontal[worst] < MAX_HORIZONTAL_M, f"{ids[worst]} {horizontal[worst]:.2f} m from its pose"
     assert max(vertical) < MAX_VERTICAL_M, f"vertical error {max(vertical):.2f} m"

@@ -15,11 +15,13 @@ the built-in simulator (tests/executor), see docs/px4.md.
 from __future__ import annotations
 
 import asyncio
+import csv
 import json
 import os
 import re
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import time
@@ -88,6 +90,35 @@ def test_box_survey_over_every_battery(px4_build: Path, box_survey: PlannedSurve
     assert figures["flights"] >= 2, "the box survey is planned as two flights (two batteries)"
     assert takeoffs == figures["flights"], f"PX4 took off {takeoffs} times for {figures['flights']} flights"
     report("survey", {**figures, "wall_s": took})
+
+
+@pytest.mark.timeout(FLY_TIMEOUT_S + 120)
+def test_precise_capture_shoots_at_the_pose_on_px4(px4_build: Path, box_survey: PlannedSurvey, tmp_path: Path) -> None:
+    """``fly --precise-capture`` on PX4: every photo is the executor's own shot (DO_DIGICAM_CONTROL
+    during the hold, then the jump past the mission's capture item), PX4 confirms it (each photo
+    once, no duplicate from the mission's own capture item), and the photos are closer to their
+    poses than PX4's own trigger at the end of the hold puts them (median 3-D 1.1-1.2 m in the runs
+    without it, docs/px4.md): at most half that."""
+    run_dir = tmp_path / "run"
+    with running_px4(px4_build, tmp_path / "px4", box_survey.home, battery_s(box_survey)) as px4:
+        started = time.monotonic()
+        done = subprocess.run(
+            fly_command(str(box_survey.path), "--connect", px4.connect, "--run-dir", str(run_dir), "--auto-continue",
+                        "--precise-capture"),
+            capture_output=True, text=True, timeout=FLY_TIMEOUT_S,
+        )  # fmt: skip
+        took = time.monotonic() - started
+        assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:], px4.log()[-2000:])
+    figures = judge_run(run_dir, box_survey)
+    rows = list(csv.DictReader((run_dir / "camera_images.csv").open(encoding="utf-8")))
+    db = sqlite3.connect(run_dir / "journal.sqlite")
+    shots = {json.loads(d)["photo_id"]: json.loads(d)["why"] for (d,) in db.execute(
+        "SELECT detail FROM events WHERE kind = 'shutter'")}  # fmt: skip
+    db.close()
+    assert set(shots) == set(box_survey.photos), "every photo is the executor's own shot"
+    assert len(rows) == len(box_survey.photos), f"the camera took {len(rows)} images for {len(box_survey.photos)} photos"
+    report("precise_capture", {**figures, "wall_s": took, "at_pose": sum(w == "pose" for w in shots.values())})
+    assert figures["distance_3d_median_m"] <= 0.6, figures
 
 
 def _interrupted_then_resumed(
