@@ -164,8 +164,8 @@ class WatchSteps(FlightState):
         """MAV_CMD_DO_DIGICAM_CONTROL (shoot): PX4's camera_trigger takes it in any mode, a mission
         hold included, and the capture message carries the position at that instant
         (camera_trigger.cpp, camera_feedback.cpp). Sent once, never again (a repeat would be a second
-        photo); refused or lost, PX4 shoots when its hold ends. (The jump to the mission's own capture
-        item that the simulator took, MISSION_SET_CURRENT, went unconfirmed on PX4 1.17.)"""
+        photo); refused or lost, PX4 shoots when its hold ends. (Before, the shot was a jump to the
+        mission's own capture item: it never reached PX4 1.17, see Link.set_mission_current.)"""
         try:
             result = await self.link.send_command_long(DIGICAM_CONTROL, DIGICAM_SHOOT, timeout_s=SHUTTER_ACK_S)
         except FlightError as exc:
@@ -183,13 +183,12 @@ class WatchSteps(FlightState):
         ends by itself and the second capture is marked a duplicate."""
         for _ in range(SKIP_TRIES):
             try:
-                await self.link.set_mission_current_once(capture_seq + 1)
-                await self.link.wait_for(
-                    lambda s: s.mission_current != waypoint_seq, timeout_s=SKIP_CONFIRM_S, what="the jump past the capture"
-                )
-                return
+                await self.link.set_mission_current(capture_seq + 1, timeout_s=SKIP_CONFIRM_S)
             except FlightError as exc:
-                log.warning("skip the capture item %d: %s", capture_seq, exc.message)
+                log.debug("skip the capture item %d: %s", capture_seq, exc.message)
+            if self.link.snapshot.mission_current != waypoint_seq:
+                return
+        log.warning("the jump past capture item %d was not confirmed: PX4 shoots it again at the hold's end", capture_seq)
 
     async def _check_return_stall(self) -> None:
         """The safe way home can stall too: then the autopilot's own RTL brings the vehicle back,

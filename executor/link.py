@@ -499,23 +499,16 @@ class Link:
         except (ValueError, TypeError, AttributeError):
             return -1
 
-    async def set_mission_current_once(self, seq: int) -> None:
-        """MISSION_SET_CURRENT for ``seq``, sent once, no wait: PX4 1.17 handles only this message
-        (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp), and MAVSDK's
-        own set_current_mission_item waits for a MISSION_CURRENT naming ``seq``, which never comes
-        when PX4 is past it at once (a capture item: it shoots and goes on)."""
-        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
-
-        fields = {"target_system": 1, "target_component": 1, "seq": int(seq)}
-        message = MavlinkMessage(
-            message_name="MISSION_SET_CURRENT",
-            system_id=0,
-            component_id=0,
-            target_system_id=1,
-            target_component_id=1,
-            fields_json=json.dumps(fields),
+    async def set_mission_current(self, seq: int, *, timeout_s: float) -> None:
+        """MISSION_SET_CURRENT for ``seq`` through MAVSDK's mission plugin. PX4 1.17 handles only this
+        message (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp), and
+        MAVSDK's MavlinkDirect never sent it to PX4 SITL ("Sending message failed", every time;
+        the simulator did receive it), so the mission plugin sends it. That plugin waits for a
+        MISSION_CURRENT naming ``seq``, which may never come when PX4 is past it at once (a
+        non-position item): the caller judges the jump by MISSION_CURRENT itself."""
+        await self.call(
+            f"set mission current {seq}", lambda: self.mission.set_current_mission_item(seq), timeout_s=timeout_s
         )
-        await self.call(f"set mission current {seq}", lambda: self.direct.send_message(message), timeout_s=2.0)
 
     async def send_command_int(
         self, command: int, params: list[float], lat_deg: float, lon_deg: float, alt_m: float, frame: int = 5

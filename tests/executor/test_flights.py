@@ -181,6 +181,9 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
         )
         assert done.returncode == 0, done.stderr[-2000:]
         tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        # one image per photo: the executor's shot ends the hold past the mission's own capture
+        # item, which would otherwise shoot the same photo again when the hold runs out
+        assert len(truth_captures(sim)) == len(tags), [c.get("source") for c in truth_captures(sim)]
     errors = {tag.photo_id: _distance_3d_m(survey, tag) for tag in tags}
     with Journal.open(run_dir) as journal:
         why = {d["photo_id"]: d["why"] for _, _, d in journal.events("shutter")}
