@@ -501,9 +501,9 @@ class Link:
 
     async def set_mission_current(self, seq: int, *, timeout_s: float) -> None:
         """MISSION_SET_CURRENT for ``seq`` through MAVSDK's mission plugin. PX4 1.17 handles only this
-        message (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp), and
-        MAVSDK's MavlinkDirect never sent it to PX4 SITL ("Sending message failed", every time;
-        the simulator did receive it), so the mission plugin sends it. That plugin waits for a
+        message (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp). The
+        mission plugin sends it to the connected system: a MavlinkDirect message addressed to system
+        1 never left MAVSDK for PX4 SITL instance 1, which is system 2 ("Sending message failed"). That plugin waits for a
         MISSION_CURRENT naming ``seq``, which may never come when PX4 is past it at once (a
         non-position item): the caller judges the jump by MISSION_CURRENT itself."""
         await self.call(

@@ -174,8 +174,9 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight
-    with simulator_for(survey, speed=2.0 if noise_m else 4.0, **realistic(noise_m, seed=4)) as sim:
+    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight.
+    # System 2, as PX4 SITL instance 1: a message addressed to system 1 never left MAVSDK there.
+    with simulator_for(survey, speed=2.0 if noise_m else 4.0, sysid=2, **realistic(noise_m, seed=4)) as sim:
         done = subprocess.run(
             fly_command(survey_file, sim, run_dir, "--precise-capture"), capture_output=True, text=True, timeout=170
         )
