@@ -97,8 +97,10 @@ def test_precise_capture_shoots_at_the_pose_on_px4(px4_build: Path, box_survey: 
     """``fly --precise-capture`` on PX4: every photo is the executor's own shot (DO_DIGICAM_CONTROL
     during the hold, then the jump past the mission's capture item), PX4 confirms it (each photo
     once, no duplicate from the mission's own capture item), and the photos are closer to their
-    poses than PX4's own trigger at the end of the hold puts them (median 3-D 1.1-1.2 m in the runs
-    without it, docs/px4.md): at most half that."""
+    poses than PX4's own trigger at the end of the hold puts them (horizontal median 0.87-0.94 m in
+    the runs without it, docs/px4.md): at most half that. The outsider's bounds of judge_run hold
+    too, AMSL height included (failed on 2026-12-24: PX4's AMSL estimate moved 1.3-2 m against its
+    local frame, in which it flies and the gate judges: docs/px4.md)."""
     run_dir = tmp_path / "run"
     with running_px4(px4_build, tmp_path / "px4", box_survey.home, battery_s(box_survey)) as px4:
         started = time.monotonic()
@@ -118,7 +120,7 @@ def test_precise_capture_shoots_at_the_pose_on_px4(px4_build: Path, box_survey: 
     assert set(shots) == set(box_survey.photos), "every photo is the executor's own shot"
     assert len(rows) == len(box_survey.photos), f"the camera took {len(rows)} images for {len(box_survey.photos)} photos"
     report("precise_capture", {**figures, "wall_s": took, "at_pose": sum(w == "pose" for w in shots.values())})
-    assert figures["distance_3d_median_m"] <= 0.6, figures
+    assert figures["horizontal_median_m"] <= 0.45, figures
 
 
 def _interrupted_then_resumed(
