@@ -67,6 +67,11 @@ def camera_images(journal: Journal) -> list[dict[str, object]]:
             continue  # a geotag is final
         rows[index] = {"image_index": index, "status": status, "photo_id": detail.get("photo_id", ""), "t": t}
     tags = {t.image_index: t for t in journal.geotags() if t.image_index is not None}
+    # The geotag itself is the last word: its row and its "geotag" event are two writes, and a kill -9
+    # between them left the image "duplicate" when it was asked for again after the resume.
+    for index, tag in tags.items():
+        if rows.get(index, {}).get("status") != "geotag":
+            rows[index] = {"image_index": index, "status": "geotag", "photo_id": tag.photo_id, "t": 0.0}
     for index, row in rows.items():
         tag = tags.get(index)
         row["file_name"] = tag.file_name if tag is not None and row["status"] == "geotag" else ""

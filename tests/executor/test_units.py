@@ -596,3 +596,23 @@ def test_a_vehicle_pushed_about_by_a_long_gust_is_shot_moving_before_the_wait_ru
     shot = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0, hold_s=hold)
     assert shot is not None and shot.why == "pose" and shot.refused == {"moving": 2}
     assert abs(shot.error.horizontal_m - 0.02) < 0.01  # where it will be at the shutter: 0.12 m on
+
+
+def test_camera_images_take_a_geotag_recorded_without_its_event_as_geotagged(tmp_path: Path) -> None:
+    """kill -9 between a geotag's row and its journal event; after the resume the same image, asked
+    for again, was recorded a duplicate and camera_images.csv listed the geotagged image as one."""
+    from executor.capture_accounting import camera_images
+    from executor.journal import Journal
+    from missions.geotag import Geotag
+
+    journal = Journal.create(tmp_path / "run", survey_json="{}", survey_name="s")
+    tag = Geotag(photo_id="w1", image_number=3, file_name="IMG_0003.JPG", image_index=2, flight=1,
+                 utc="2026-01-01T00:00:00Z", latitude_deg=47.0, longitude_deg=8.0, altitude_amsl_m=510.0,
+                 relative_altitude_m=20.0, camera_yaw_deg=90.0, camera_pitch_deg=-10.0, camera_roll_deg=0.0)  # fmt: skip
+    assert journal.record_geotag(tag)
+    journal.record_event("capture_duplicate", {"photo_id": "w1", "index": 2})
+    rows = camera_images(journal)
+    journal.close()
+    assert [(r["image_index"], r["status"], r["photo_id"], r["file_name"]) for r in rows] == [
+        (2, "geotag", "w1", "IMG_0003.JPG")
+    ]
