@@ -167,12 +167,14 @@ class WatchSteps(FlightState):
         photo); refused or lost, PX4 shoots when its hold ends. (Before, the shot was a jump to the
         mission's own capture item: it never reached PX4 1.17, see Link.set_mission_current.)"""
         try:
-            result = await self.link.send_command_long(DIGICAM_CONTROL, DIGICAM_SHOOT, timeout_s=SHUTTER_ACK_S)
+            result = await self.link.send_command_long(
+                DIGICAM_CONTROL, DIGICAM_SHOOT, timeout_s=SHUTTER_ACK_S
+            )
         except FlightError as exc:
-            log.warning("shoot at the pose of %s: %s (the photo is taken when the hold ends)", photo_id, exc.message)
+            log.warning("shoot at the pose of %s: %s (taken when the hold ends)", photo_id, exc.message)
             return False
         if result != ACCEPTED:
-            log.warning("shoot at the pose of %s refused (result %d): taken when the hold ends", photo_id, result)
+            log.warning("shoot at the pose of %s refused (result %d): taken at the hold's end", photo_id, result)
             return False
         return True
 
@@ -188,7 +190,7 @@ class WatchSteps(FlightState):
                 log.debug("skip the capture item %d: %s", capture_seq, exc.message)
             if self.link.snapshot.mission_current != waypoint_seq:
                 return
-        log.warning("the jump past capture item %d was not confirmed: PX4 shoots it again at the hold's end", capture_seq)
+        log.warning("jump past capture item %d not confirmed: PX4 shoots it again at the hold's end", capture_seq)
 
     async def _check_return_stall(self) -> None:
         """The safe way home can stall too: then the autopilot's own RTL brings the vehicle back,

@@ -503,11 +503,14 @@ class Link:
         """MISSION_SET_CURRENT for ``seq`` through MAVSDK's mission plugin. PX4 1.17 handles only this
         message (MAV_CMD_DO_SET_MISSION_CURRENT is not implemented there, mavlink_mission.cpp). The
         mission plugin sends it to the connected system: a MavlinkDirect message addressed to system
-        1 never left MAVSDK for PX4 SITL instance 1, which is system 2 ("Sending message failed"). That plugin waits for a
+        1 never left MAVSDK for PX4 SITL instance 1, which is system 2 ("Sending message failed").
+        That plugin waits for a
         MISSION_CURRENT naming ``seq``, which may never come when PX4 is past it at once (a
         non-position item): the caller judges the jump by MISSION_CURRENT itself."""
         await self.call(
-            f"set mission current {seq}", lambda: self.mission.set_current_mission_item(seq), timeout_s=timeout_s
+            f"set mission current {seq}",
+            lambda: self.mission.set_current_mission_item(seq),
+            timeout_s=timeout_s,
         )
 
     async def send_command_int(

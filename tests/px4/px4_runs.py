@@ -63,12 +63,14 @@ def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
         # In the plan's frame, AMSL: PX4's CAMERA_IMAGE_CAPTURED.relative_alt is the height over
         # EKF2's terrain estimate (camera_feedback.cpp), not over the take-off point; it was up to
         # 1.1 m off the AMSL one here, so the test reads the capture's AMSL altitude.
-        vertical.append(abs(float(row["altitude_amsl_m"]) - (survey.takeoff_amsl_m + plan["relative_altitude_m"])))
+        planned_amsl = survey.takeoff_amsl_m + plan["relative_altitude_m"]
+        vertical.append(abs(float(row["altitude_amsl_m"]) - planned_amsl))
         distance.append(math.hypot(horizontal[-1], vertical[-1]))
         # The geotag's height is above the plan's take-off point (its AMSL altitude in the plan's
         # frame), not PX4's relative_alt (height over its terrain estimate, which wanders by a metre).
         above_takeoff = float(row["altitude_amsl_m"]) - survey.takeoff_amsl_m
-        assert abs(float(row["relative_altitude_m"]) - above_takeoff) < 0.001, (row["photo_id"], above_takeoff)
+        height = float(row["relative_altitude_m"])
+        assert abs(height - above_takeoff) < 0.001, (row["photo_id"], height, above_takeoff)
     worst = max(range(len(tags)), key=lambda i: horizontal[i])
     assert horizontal[worst] < MAX_HORIZONTAL_M, f"{ids[worst]} {horizontal[worst]:.2f} m from its pose"
     assert max(vertical) < MAX_VERTICAL_M, f"vertical error {max(vertical):.2f} m"

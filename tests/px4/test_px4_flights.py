@@ -93,7 +93,9 @@ def test_box_survey_over_every_battery(px4_build: Path, box_survey: PlannedSurve
 
 
 @pytest.mark.timeout(FLY_TIMEOUT_S + 120)
-def test_precise_capture_shoots_at_the_pose_on_px4(px4_build: Path, box_survey: PlannedSurvey, tmp_path: Path) -> None:
+def test_precise_capture_shoots_at_the_pose_on_px4(
+    px4_build: Path, box_survey: PlannedSurvey, tmp_path: Path
+) -> None:
     """``fly --precise-capture`` on PX4: every photo is the executor's own shot (DO_DIGICAM_CONTROL
     during the hold, then the jump past the mission's capture item), PX4 confirms it (each photo
     once, no duplicate from the mission's own capture item), and the photos are closer to their
@@ -118,8 +120,10 @@ def test_precise_capture_shoots_at_the_pose_on_px4(px4_build: Path, box_survey: 
         "SELECT detail FROM events WHERE kind = 'shutter'")}  # fmt: skip
     db.close()
     assert set(shots) == set(box_survey.photos), "every photo is the executor's own shot"
-    assert len(rows) == len(box_survey.photos), f"the camera took {len(rows)} images for {len(box_survey.photos)} photos"
-    report("precise_capture", {**figures, "wall_s": took, "at_pose": sum(w == "pose" for w in shots.values())})
+    planned = len(box_survey.photos)
+    assert len(rows) == planned, f"the camera took {len(rows)} images for {planned} photos"
+    at_pose = sum(w == "pose" for w in shots.values())
+    report("precise_capture", {**figures, "wall_s": took, "at_pose": at_pose})
     assert figures["horizontal_median_m"] <= 0.45, figures
 
 
