@@ -26,7 +26,7 @@ from executor.link import Link
 from missions.errors import FlightError
 from missions.model import Survey
 
-__all__ = ["align_home_altitude", "planned_amsl_m"]
+__all__ = ["align_home_altitude", "planned_amsl_m", "planned_height_m"]
 
 log = logging.getLogger("executor.altitude")
 
@@ -40,6 +40,20 @@ ACCEPTED = 0
 def planned_amsl_m(survey: Survey, relative_altitude_m: float) -> float:
     """A plan height above the take-off point as AMSL metres (the plan's frame)."""
     return survey.takeoff.altitude_amsl_m + relative_altitude_m
+
+
+def planned_height_m(survey: Survey, amsl_m: float) -> float:
+    """An AMSL altitude as a height above the plan's take-off point (the inverse of
+    :func:`planned_amsl_m`): the height a geotag records.
+
+    Not PX4's CAMERA_IMAGE_CAPTURED.relative_alt, which is ``camera_capture.ground_distance`` =
+    altitude - EKF2's terrain estimate (camera_feedback.cpp, CAMERA_IMAGE_CAPTURED.hpp): on PX4
+    SITL it was up to 1.1 m off, and over a roof it is the height above the roof. Nor the height
+    above PX4's home, whose AMSL altitude follows EKF2's height resets in flight (it moved by 2.3 m
+    within one flight on PX4 SITL). The capture's AMSL altitude is the vehicle's estimate in the
+    plan's frame; the plan's take-off AMSL is fixed.
+    """
+    return amsl_m - survey.takeoff.altitude_amsl_m
 
 
 async def align_home_altitude(

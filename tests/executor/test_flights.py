@@ -174,13 +174,17 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight
-    with simulator_for(survey, speed=2.0 if noise_m else 4.0, **realistic(noise_m, seed=4)) as sim:
+    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight.
+    # System 2, as PX4 SITL instance 1: a message addressed to system 1 never left MAVSDK there.
+    with simulator_for(survey, speed=2.0 if noise_m else 4.0, sysid=2, **realistic(noise_m, seed=4)) as sim:
         done = subprocess.run(
             fly_command(survey_file, sim, run_dir, "--precise-capture"), capture_output=True, text=True, timeout=170
         )
         assert done.returncode == 0, done.stderr[-2000:]
         tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        # one image per photo: the executor's shot ends the hold past the mission's own capture
+        # item, which would otherwise shoot the same photo again when the hold runs out
+        assert len(truth_captures(sim)) == len(tags), [c.get("source") for c in truth_captures(sim)]
     errors = {tag.photo_id: _distance_3d_m(survey, tag) for tag in tags}
     with Journal.open(run_dir) as journal:
         why = {d["photo_id"]: d["why"] for _, _, d in journal.events("shutter")}
@@ -864,6 +868,37 @@ def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path, noise
         assert code == 0, stderr
         assert stop_s < 5.0, f"SIGTERM took {stop_s:.1f} s"
         assert "Traceback" not in stderr
+
+
+def test_serve_stops_on_ctrl_c_even_when_started_with_sigint_ignored(tmp_path: Path) -> None:
+    """PX4 serve test: SIGINT left ``serve`` running (killed after 30 s). A process started in the
+    background of a script inherits SIGINT ignored; serve's stop contract (SIGTERM or Ctrl-C) must
+    hold there too: it exits at once with 0."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    missions, runs = tmp_path / "missions", tmp_path / "runs"
+    missions.mkdir()
+    with simulator_for(survey) as sim:
+        inherited = signal.signal(signal.SIGINT, signal.SIG_IGN)  # what `serve &` in a script gets
+        try:
+            serve = _start_serve(missions, runs, sim)
+        finally:
+            signal.signal(signal.SIGINT, inherited)
+        try:
+            _wait_idle(runs / "control.sock")
+            stopped = time.monotonic()
+            serve.send_signal(signal.SIGINT)
+            code = serve.wait(15)
+            stop_s = time.monotonic() - stopped
+        finally:
+            if serve.poll() is None:
+                serve.kill()
+                serve.wait()
+            stderr = serve.stderr.read() if serve.stderr else ""
+            if serve.stderr:
+                serve.stderr.close()
+    assert code == 0, stderr
+    assert stop_s < 5.0, f"SIGINT took {stop_s:.1f} s"
+    assert "Traceback" not in stderr
 
 
 @run_async
