@@ -24,11 +24,13 @@ def px4_build() -> Path:
 
 @pytest.fixture(scope="session")
 def box_survey(tmp_path_factory: pytest.TempPathFactory) -> PlannedSurvey:
-    """examples/sites/synthetic-box planned by the CLI, as a user does (49 photos, 2 flights)."""
+    """examples/sites/synthetic-box planned by the CLI, as a user does, as the coverage plan (49
+    photos, 2 flights; ``--coverage``): the flights these tests were measured with (docs/px4.md).
+    The default plan for reconstruction (113 photos, 3 flights) takes PX4's real time twice over."""
     out = tmp_path_factory.mktemp("box-plan")
     site = REPO / "examples" / "sites" / "synthetic-box" / "site.yaml"
     done = subprocess.run(
-        [sys.executable, "-m", "archcapture", "plan", str(site), "-o", str(out)],
+        [sys.executable, "-m", "archcapture", "plan", str(site), "-o", str(out), "--coverage"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
