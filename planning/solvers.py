@@ -133,14 +133,13 @@ def _prune(
     return chosen
 
 
-def _stab_windows(a: BoolMatrix, windows: Windows, taken: Sequence[int] = ()) -> list[int]:
-    """Poses hitting every view window the ``taken`` poses leave empty, the interval-stabbing way:
-    windows in walking order, each one not yet hit gets the pose that sees most among its
-    farthest candidates (its last ``STAB_TAIL`` share), so each photo reaches as far along the
-    path as it can. On a closed loop this is within one photo of the fewest."""
+def _stab_windows(a: BoolMatrix, windows: Windows) -> list[int]:
+    """Poses hitting every view window, the interval-stabbing way: windows in walking order, each
+    one not yet hit gets the pose that sees most among its farthest candidates (its last
+    ``STAB_TAIL`` share), so each photo reaches as far along the path as it can. On a closed
+    loop this is within one photo of the fewest."""
     chosen: list[int] = []
     hit = np.zeros(a.shape[0], bool)
-    hit[list(taken)] = True
     seen = a.sum(axis=1)
     for w in windows:
         if hit[w].any():
@@ -218,28 +217,8 @@ def solve_min_photos(
                     f"photo count {len(best)}; K views of what the {len(fixed)} window photos leave: "
                     f"proven lower bound {math.ceil(bound - 1e-6)} more"
                 )
-        if windows:
-            cover_first = _cover_then_windows(a, need, windows, time_limit_s)
-            if cover_first is not None and len(cover_first) < len(best):
-                best = cover_first
     lower = float(np.sum(k - need))
     return Selection(best, deficit(a, best, k), lower, "min-photos", time.perf_counter() - t0, tuple(notes))
-
-
-def _cover_then_windows(
-    a: BoolMatrix, need: npt.NDArray[np.int64], windows: Windows, time_limit_s: float
-) -> npt.NDArray[np.int64] | None:
-    """The other order of the two stages: K views first, then a photo in every window those
-    leave empty, then the pruning pass. Where the K views already fall every window's width
-    apart (a wall seen square on), this needs fewer photos than windows first; elsewhere the
-    windows-first order does, so the solver keeps the smaller."""
-    ilp, _, _ = _cover_ilp(a, need, time_limit_s)
-    if ilp is None:
-        return None
-    cover = [int(c) for c in ilp]
-    chosen = _prune(a, cover + _stab_windows(a, windows, cover), need, windows)
-    out = np.array(sorted(chosen), dtype=np.int64)
-    return out if np.all(a[out].sum(axis=0) >= need) else None
 
 
 def _greedy_fixed(a: BoolMatrix, n: int, k: int) -> list[int]:
