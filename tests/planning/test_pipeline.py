@@ -132,9 +132,8 @@ def test_a_plan_for_reconstruction_adds_no_photo_in_a_narrow_gap() -> None:
     in the neighbour's 7 m gap there is room for min clearance only, and a drift pushes a photo
     taken there towards a wall. So the plan for reconstruction has no more photos in that margin
     than the coverage plan, whose K views of the gap's walls it keeps."""
-    coverage, scene = neighbour_scene(for_reconstruction=False), neighbour_scene()
+    coverage, scene = neighbour_scene(for_reconstruction=False), neighbour_scene(for_reconstruction=True)
     survey, plain = plan_survey(scene), plan_survey(coverage)
-    assert survey.plan.for_reconstruction  # the default
     assert len(survey.photo_ids) > len(plain.photo_ids)  # it did add photos
     assert _photos_in_gnss_margin(survey, scene) <= _photos_in_gnss_margin(plain, coverage)
     assert evaluate_survey(survey, scene).fraction(scene.plan.k) >= 0.99

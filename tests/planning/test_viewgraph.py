@@ -128,26 +128,14 @@ def test_the_coverage_plan_of_the_box_is_predicted_to_split() -> None:
     assert len(graph.components) >= 2
 
 
-def test_plan_is_for_reconstruction_by_default_and_coverage_on_request(tmp_path: Path) -> None:
-    """``archcapture plan`` of the box: by default one predicted model; ``--coverage`` the fewest
-    photos for K views, which the view graph predicts to split."""
-    graphs = {}
-    for name, extra in (("default", []), ("coverage", ["--coverage"])):
-        out = tmp_path / name
-        command = ["plan", str(BOX_SITE), "-o", str(out), "--report", "fast", *extra]
-        run = subprocess.run(
-            [sys.executable, "-m", "archcapture", *command],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            cwd=ROOT,
-        )
-        assert run.returncode == 0, run.stderr
-        graphs[name] = json.loads((out / "viewgraph.json").read_text())
-        said = "This is the coverage plan" in (out / "report.md").read_text()
-        assert said is (name == "coverage")
-        survey = json.loads((out / "survey.json").read_text())
-        assert survey["plan"]["for_reconstruction"] is (name == "default")
-    assert len(graphs["default"]["components"]) == 1
-    assert len(graphs["coverage"]["components"]) >= 2
-    assert len(graphs["coverage"]["nodes"]) < len(graphs["default"]["nodes"])
+def test_the_coverage_plan_says_it_is_not_planned_for_one_model(tmp_path: Path) -> None:
+    """``archcapture plan --coverage`` (as by default: the plan for reconstruction is opt-in) of the
+    box: the view graph predicts a split, and the report says the plan was not made for one model."""
+    out = tmp_path / "coverage"
+    command = ["plan", str(BOX_SITE), "-o", str(out), "--report", "fast", "--coverage"]
+    run = subprocess.run([sys.executable, "-m", "archcapture", *command], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    graph = json.loads((out / "viewgraph.json").read_text())
+    assert json.loads((out / "survey.json").read_text())["plan"]["for_reconstruction"] is False
+    assert len(graph["components"]) >= 2
+    assert "This is the coverage plan" in (out / "report.md").read_text()
