@@ -858,16 +858,28 @@ def test_serve_flies_a_survey_on_start_and_survives_kill_9(tmp_path: Path, noise
                 resumed = [d for _, _, d in journal.events("resume")]
             assert any(d["vehicle"] == "in the air" for d in resumed), resumed
         finally:
-            stopped = time.monotonic()
-            serve.send_signal(signal.SIGTERM)
-            code = serve.wait(20)
-            stop_s = time.monotonic() - stopped
-            stderr = serve.stderr.read() if serve.stderr else ""
-            if serve.stderr:
-                serve.stderr.close()
+            code, stop_s, stderr = _stop_serve(serve, signal.SIGTERM, 20)
         assert code == 0, stderr
         assert stop_s < 5.0, f"SIGTERM took {stop_s:.1f} s"
         assert "Traceback" not in stderr
+
+
+def _stop_serve(serve: subprocess.Popen[str], sig: int, wait_s: float) -> tuple[int, float, str]:
+    """Send ``sig`` to ``serve`` and wait up to ``wait_s``: its exit code, how long it took and its
+    stderr (killed if it outlives the wait, so no daemon is left behind; then TimeoutExpired)."""
+    stopped = time.monotonic()
+    serve.send_signal(sig)
+    try:
+        code = serve.wait(wait_s)
+    finally:
+        stop_s = time.monotonic() - stopped
+        if serve.poll() is None:
+            serve.kill()
+            serve.wait()
+        stderr = serve.stderr.read() if serve.stderr else ""
+        if serve.stderr:
+            serve.stderr.close()
+    return code, stop_s, stderr
 
 
 def test_serve_stops_on_ctrl_c_even_when_started_with_sigint_ignored(tmp_path: Path) -> None:
@@ -885,17 +897,8 @@ def test_serve_stops_on_ctrl_c_even_when_started_with_sigint_ignored(tmp_path: P
             signal.signal(signal.SIGINT, inherited)
         try:
             _wait_idle(runs / "control.sock")
-            stopped = time.monotonic()
-            serve.send_signal(signal.SIGINT)
-            code = serve.wait(15)
-            stop_s = time.monotonic() - stopped
         finally:
-            if serve.poll() is None:
-                serve.kill()
-                serve.wait()
-            stderr = serve.stderr.read() if serve.stderr else ""
-            if serve.stderr:
-                serve.stderr.close()
+            code, stop_s, stderr = _stop_serve(serve, signal.SIGINT, 15)
     assert code == 0, stderr
     assert stop_s < 5.0, f"SIGINT took {stop_s:.1f} s"
     assert "Traceback" not in stderr
