@@ -123,9 +123,9 @@ class PlanSettings(_Frozen):
     distance_m: float = Field(default=8.0, gt=1.0, le=100.0, description="flight distance from the wall")
     vertical_overlap: float = Field(default=0.7, ge=0.0, lt=0.95)
     for_reconstruction: bool = Field(
-        default=False,
+        default=True,
         description=(
-            "plan for one SfM model: view windows, bridge rings, joined chains (docs/planning.md); opt-in. "
+            "plan for one SfM model: view windows, bridge rings, joined chains (docs/planning.md); "
             "false: the coverage plan, the fewest photos that give every patch K views (inspection)"
         ),
     )

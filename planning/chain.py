@@ -22,18 +22,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import networkx as nx
 import numpy.typing as npt
 from scipy.sparse.csgraph import connected_components
 
 from planning.viewgraph import MAX_EDGE_ANGLE_DEG, MIN_SHARED_FRACTION
 
-__all__ = ["MAX_JOINS", "joined_selection", "matchable"]
+__all__ = ["MAX_JOINS", "joined_selection", "matchable", "reinforced_selection"]
 
 MIN_SHARED_PATCHES = 4  # a layer answers for a few rows: a photo sees a dozen of its patches, 4 in common is a third
 # of them (the survey's view graph asks 12 one-metre samples of the whole frame, planning.viewgraph)
 MAX_TURN_DEG = MAX_EDGE_ANGLE_DEG
 MAX_JOINS = 64  # a safety bound on the photos added to one layer
 MAX_PATH = 4  # the longest chain of added photos that joins one component to the rest
+MAX_TAIL = 4  # a group this small hanging on one match is doubled (COLMAP split off such a group of 3)
 
 BoolMatrix = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int64]
@@ -124,3 +126,67 @@ def joined_selection(
         added += len(path)
     left = int(_components(matchable(vis, headings, chosen, chosen)).max()) + 1
     return chosen, added, left
+
+
+def _bridges(links: BoolMatrix) -> list[tuple[int, int]]:
+    """The predicted matches whose loss alone would split the photos (graph bridges)."""
+    graph = nx.from_numpy_array(np.triu(links, 1).astype(np.int8))
+    return [(int(a), int(b)) for a, b in nx.bridges(graph)]
+
+
+def _sides(links: BoolMatrix, bridge: tuple[int, int]) -> tuple[IntArray, IntArray, int]:
+    """The two sides of ``bridge`` (the smaller first) and the bridge's end on the larger side."""
+    cut = links.copy()
+    a, b = bridge
+    cut[a, b] = cut[b, a] = False
+    labels = _components(cut)
+    side_a, side_b = np.flatnonzero(labels == labels[a]), np.flatnonzero(labels == labels[b])
+    return (side_a, side_b, b) if len(side_a) <= len(side_b) else (side_b, side_a, a)
+
+
+def reinforced_selection(
+    vis: BoolMatrix,
+    headings: npt.NDArray[np.float64],
+    chosen: IntArray,
+    allowed: npt.NDArray[np.bool_] | None = None,
+) -> tuple[IntArray, int, int]:
+    """``chosen`` plus the candidates that give every predicted match a second route; also how
+    many were added and how many bridges still hold a group of up to ``MAX_TAIL`` photos alone.
+
+    One match holding a group of photos to the rest is where COLMAP splits a model: on the set-back
+    building three corner photos by its neighbour hung on the ring by one match each, and the
+    benchmark's reconstruction made them a model of their own. The issue's rule (no single photo or
+    match whose loss splits the graph) is met a bridge at a time: the group on the smaller side gets
+    the shortest chain of candidates (``_path_out``) to the larger side, reaching it elsewhere than
+    at the bridge's own end where it can, so that the bridge's end photo is no longer the only way
+    in either."""
+    chosen = np.unique(np.asarray(chosen, dtype=np.int64))
+    usable = vis.any(axis=1) if allowed is None else vis.any(axis=1) & allowed
+    added = 0
+    while added < MAX_JOINS:
+        links = matchable(vis, headings, chosen, chosen)
+        np.fill_diagonal(links, False)
+        path = _reinforcing_path(vis, headings, np.setdiff1d(np.flatnonzero(usable), chosen), chosen, links)
+        if not path:
+            break
+        chosen = np.unique(np.append(chosen, path))
+        added += len(path)
+    links = matchable(vis, headings, chosen, chosen)
+    np.fill_diagonal(links, False)
+    return chosen, added, sum(len(_sides(links, b)[0]) <= MAX_TAIL for b in _bridges(links))
+
+
+def _reinforcing_path(
+    vis: BoolMatrix, headings: npt.NDArray[np.float64], pool: IntArray, chosen: IntArray, links: BoolMatrix
+) -> list[int]:
+    """The first chain of pool candidates that gives one of the bridges a second route."""
+    for bridge in _bridges(links):
+        small, large, end = _sides(links, bridge)
+        if len(small) > MAX_TAIL:  # two long stretches of a ring: the layers above and below tie them
+            continue
+        beyond = large[large != end]
+        for outside in (beyond, large) if len(beyond) else (large,):
+            path = _path_out(vis, headings, pool, chosen[small], chosen[outside])
+            if path:
+                return path
+    return []

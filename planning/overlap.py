@@ -22,7 +22,7 @@ import numpy.typing as npt
 import shapely
 
 from missions.model import Camera
-from planning.geometry import FloatArray
+from planning.geometry import FloatArray, closed_line
 from planning.visibility import Candidates
 
 __all__ = ["FRONT_OVERLAP", "MAX_TURN_DEG", "WINDOW_HEADING_DEG", "view_windows", "window_spacing_m"]
@@ -41,8 +41,11 @@ def window_spacing_m(camera: Camera, distance_m: float) -> float:
 def _base_directions(positions: FloatArray, targets: Sequence[FloatArray]) -> FloatArray:
     """The direction (math radians) from every position to the nearest point of the target walls."""
     # a plain collection, no union: noding a crowded site's rings costs seconds, and the nearest
-    # point needs none
-    walls = shapely.MultiLineString([shapely.LineString(r) for r in targets])
+    # point needs none. The targets are footprint rings without their closing point (as
+    # ``planning.offset`` keeps them): each is closed here, or the wall from the last corner back to
+    # the first is missing and the photos along it face a corner instead (the set-back building's
+    # north wall had no window on 12 m of it, and 5 of its photos made a model of their own).
+    walls = shapely.MultiLineString([closed_line(r) for r in targets])
     near = shapely.get_coordinates(shapely.shortest_line(shapely.points(positions), walls))[1::2]
     return np.arctan2(near[:, 1] - positions[:, 1], near[:, 0] - positions[:, 0])
 

@@ -18,7 +18,7 @@ from shapely.geometry.base import BaseGeometry
 from missions.model import MissionKind
 from planning.altitudes import BRIDGE_NOTE, Layer, vertical_clearance_m
 from planning.boundary import building_at
-from planning.chain import joined_selection
+from planning.chain import joined_selection, reinforced_selection
 from planning.fmm import ClearanceGrid
 from planning.freespace import free_candidates, free_space, normal_depths, shrunk_note, tours
 from planning.geometry import FloatArray, closed_line
@@ -142,9 +142,14 @@ def _joined(sel: Selection, vis: np.ndarray, cands: Candidates, roomy: np.ndarra
     """The selection with the photos that join its predicted view graph (``planning.chain``),
     chosen among the ``roomy`` candidates only."""
     chosen, added, left = joined_selection(vis, cands.headings, sel.chosen, roomy)
+    chosen, doubled, weak = reinforced_selection(vis, cands.headings, chosen, roomy)
     notes = list(sel.notes)
     if added:
         notes.append(f"{added} photo(s) added to join the layer's photos into one chain")
+    if doubled:
+        notes.append(f"{doubled} photo(s) added so that no single match holds the layer's photos together")
+    if weak:
+        notes.append(f"{weak} small group(s) of photos still hang on a single predicted match (no pose doubles it)")
     if left > 1:
         notes.append(f"the layer's photos are predicted to match in {left} separate groups (no pose joins them)")
     return dataclasses.replace(sel, chosen=chosen, notes=tuple(notes))

@@ -56,12 +56,13 @@ _CACHE: dict[str, dict] = {}
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    def get(name: str) -> dict:
-        if name not in _CACHE:
+    def get(name: str, coverage: bool = False) -> dict:
+        key = f"{name}/coverage" if coverage else name
+        if key not in _CACHE:
             out = tmp_path_factory.mktemp(name)
             site_yaml = HERE / "sites" / name / "site.yaml"
             r = subprocess.run(
-                [*_cli(), "plan", str(site_yaml), "-o", str(out), "--no-progress"],
+                [*_cli(), "plan", str(site_yaml), "-o", str(out), "--no-progress", *(["--coverage"] if coverage else [])],
                 cwd=REPO,
                 capture_output=True,
                 text=True,
@@ -71,14 +72,14 @@ def planned(tmp_path_factory):
             site = checks.load_site(site_yaml)
             flights = checks.load_flights(out, site)
             survey = json.loads((out / "survey.json").read_text())
-            _CACHE[name] = {
+            _CACHE[key] = {
                 "out": out,
                 "site": site,
                 "flights": flights,
                 "survey": survey,
                 "stdout": r.stdout,
             }
-        return _CACHE[name]
+        return _CACHE[key]
 
     return get
 
@@ -122,28 +123,52 @@ def test_every_leg_keeps_clearance(planned, name):
 
 
 @pytest.mark.parametrize("name", COVERAGE_SITES)
-def test_k_coverage_and_photo_count(planned, name):
+def test_k_coverage(planned, name):
+    """The default plan (for reconstruction) sees the wall K times, judged by the independent check."""
     p = planned(name)
     site, cam = p["site"], p["survey"]["camera"]
     photos = [ph for f in p["flights"] for ph in f.photos]
     cov = checks.coverage(site, photos, cam["hfov_deg"], cam["vfov_deg"], site.K)
-    wall = checks.wall_photos(photos)
-    alts = sorted({round(float(ph.xyz[2]), 2) for ph in wall})
-    base = checks.baseline_photos(site, alts, cam["hfov_deg"])
-    recess = checks.in_recesses(site, wall)
     _report(
         name,
         photos=len(photos),
-        wall_photos=len(wall),
-        in_recesses=len(recess),
+        wall_photos=len(checks.wall_photos(photos)),
         flights=len(p["flights"]),
         k_coverage=f"{cov.frac_k:.2%}",
         seen_once=f"{cov.frac_1:.2%}",
-        baseline_photos=base,
     )
     assert cov.frac_k >= MIN_K_COVERAGE, (
         f"only {cov.frac_k:.2%} of the wall seen by >= {site.K}; e.g. {cov.worst}"
     )
+
+
+@pytest.mark.parametrize("name", COVERAGE_SITES)
+def test_the_coverage_plan_takes_no_more_wall_photos_than_rings(planned, name):
+    """The coverage plan (``--coverage``: the fewest photos that give every patch K views) against
+    evenly spaced rings at 75 % overlap at its own altitudes: it must not need more. (The default
+    plan, made for one SfM model, adds photos for matching; its price is judged against the uniform
+    survey by real SfM in benchmarks/bench_reconstruction.py, and printed here beside the rings.)"""
+    p, default = planned(name, coverage=True), planned(name)
+    site, cam = p["site"], p["survey"]["camera"]
+    assert p["survey"]["plan"]["for_reconstruction"] is False
+    photos = [ph for f in p["flights"] for ph in f.photos]
+    cov = checks.coverage(site, photos, cam["hfov_deg"], cam["vfov_deg"], site.K)
+    wall = checks.wall_photos(photos)
+    base = checks.baseline_photos(site, sorted({round(float(ph.xyz[2]), 2) for ph in wall}), cam["hfov_deg"])
+    recess = checks.in_recesses(site, wall)
+    default_wall = checks.wall_photos([ph for f in default["flights"] for ph in f.photos])
+    default_base = checks.baseline_photos(site, sorted({round(float(ph.xyz[2]), 2) for ph in default_wall}), cam["hfov_deg"])
+    _report(
+        name,
+        coverage_plan_wall_photos=len(wall),
+        in_recesses=len(recess),
+        k_coverage=f"{cov.frac_k:.2%}",
+        baseline_photos=base,
+        default_plan_wall_photos=len(default_wall),
+        default_in_recesses=len(checks.in_recesses(site, default_wall)),
+        default_baseline_photos=default_base,
+    )
+    assert cov.frac_k >= MIN_K_COVERAGE, f"only {cov.frac_k:.2%} of the wall seen by >= {site.K}"
     # the rings never enter a notch narrower than 2 d: its walls are priced by nothing in the baseline
     priced = len(wall) - len(recess)
     assert priced <= base, (

@@ -262,8 +262,52 @@ def test_the_cityjson_site_plans_and_flies_in_the_simulator(
     # and never inside the LoD2.2 building: every true capture point outside it, clear of its walls
     assert geo.building_mesh is not None
     assert not geo.building_mesh.contains(true_xyz).any()
-    clearance = np.abs(trimesh_distance(geo.building_mesh, true_xyz))
-    assert clearance.min() > survey["plan"]["min_clearance_m"], clearance.min()
+    _assert_clear_within_the_plans_gnss_promise(geo.building_mesh, captures, true_xyz, survey, geo)
+
+
+def _assert_clear_within_the_plans_gnss_promise(
+    mesh: Any, captures: list[dict[str, Any]], true_xyz: np.ndarray, survey: dict[str, Any], geo: Any
+) -> None:
+    """Every capture clear of the LoD2.2 building by what the plan promises under the errors it met.
+
+    The plan keeps its photos ``min_clearance_m + gps_error_m`` out (the test below), so a photo
+    keeps ``min_clearance_m`` as long as the position estimate is within ``gps_error_m`` of the
+    truth (the site's own figure, 1.5 m here) and the vehicle shoots at the planned pose. The
+    flight's drift (2 m RMS; up to 4 m was seen) is larger at times, and the autopilot shoots
+    within its acceptance of the waypoint (up to 1 m off in gusts): by those excesses, which no plan
+    was told about, the vehicle may come closer. So: the estimate (what the vehicle flew on) keeps
+    min clearance, and each true capture point keeps min clearance less the drift beyond
+    ``gps_error_m`` and less the estimate's distance from its planned photo (drift = estimate -
+    truth, from the simulator's truth log)."""
+    t, plan = survey["takeoff"], survey["plan"]
+    rx, ry = geo.frame.to_local(
+        np.array([c["reported_lat"] for c in captures]), np.array([c["reported_lon"] for c in captures])
+    )
+    rz = [c["reported_rel_alt"] + t["altitude_amsl_m"] - geo.frame.altitude_amsl_m for c in captures]
+    reported_xyz = np.column_stack([rx, ry, rz])
+    planned = np.array([[i["x_m"], i["y_m"], i["z_m"]] for m in survey["missions"] for i in m["items"] if i["kind"] == "photo"])
+    tracking = np.linalg.norm(reported_xyz[:, None, :] - planned[None], axis=2).min(axis=1)
+    drift = np.linalg.norm(reported_xyz - true_xyz, axis=1)
+    believed = np.abs(trimesh_distance(mesh, reported_xyz))
+    assert believed.min() > plan["min_clearance_m"], believed.min()
+    clearance = np.abs(trimesh_distance(mesh, true_xyz))
+    owed = plan["min_clearance_m"] - np.maximum(drift - plan["gps_error_m"], 0.0) - tracking
+    worst = int(np.argmin(clearance - owed))
+    said = f"capture {captures[worst].get('index')}: {clearance[worst]:.2f} m from the wall, drift {drift[worst]:.2f} m"
+    assert clearance[worst] > owed[worst], f"{said}, {tracking[worst]:.2f} m off its pose, owed {owed[worst]:.2f} m"
+
+
+def test_every_photo_of_the_cityjson_plan_keeps_the_gnss_margin_from_the_lod22_wall(planned: Path) -> None:
+    """The plan for reconstruction keeps its photos ``min_clearance_m + gps_error_m`` from the
+    LoD2.2 building in 3-D (the site's 5.9 m gap between the target's corner and a neighbour has
+    room for min clearance only; without the margin the view windows put 17 photos there)."""
+    survey = json.loads((planned / "survey.json").read_text())
+    assert survey["plan"]["for_reconstruction"]  # the default
+    geo = read_site(SITE / "site.yaml")
+    photos = np.array([[i["x_m"], i["y_m"], i["z_m"]] for m in survey["missions"] for i in m["items"] if i["kind"] == "photo"])
+    clearance = np.abs(trimesh_distance(geo.building_mesh, photos))
+    margin = survey["plan"]["min_clearance_m"] + survey["plan"]["gps_error_m"]
+    assert clearance.min() >= margin, (clearance.min(), int((clearance < margin).sum()))
 
 
 def trimesh_distance(mesh: Any, points: np.ndarray) -> np.ndarray:

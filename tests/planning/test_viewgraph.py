@@ -9,12 +9,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import shapely
 from scenes import box, make_scene, tree
 
 from missions.model import ItemKind, Mission, MissionKind, Survey
 from planning import plan_details
 from planning.geometry import closed_arclength
-from planning.overlap import window_spacing_m
+from planning.overlap import WINDOW_HEADING_DEG, window_spacing_m
 from planning.scene import load_scene
 from planning.viewgraph import survey_viewgraph
 
@@ -45,6 +46,34 @@ def test_consecutive_photos_of_a_layer_are_at_most_one_view_window_apart() -> No
         s = np.sort([it.s_m for it in wp.legs.items if it.photo])
         total = float(closed_arclength(wp.safe.points)[-1])
         gaps = np.diff(np.concatenate([s, [s[0] + total]]))
+        assert gaps.max() <= spacing + 2.0 * scene.plan.path_sampling_m + 1e-6, (mid, gaps.max(), spacing)  # type: ignore[attr-defined]
+        checked += 1
+    assert checked >= 2
+
+
+def test_every_wall_of_a_ring_gets_square_on_photos_one_window_apart() -> None:
+    """The view windows ask for a photo facing the wall square on (within the window's heading fan)
+    every window spacing, along *every* wall of the footprint, the one from its last corner back to
+    its first included. Judged from the footprint polygon itself: the direction from each photo to
+    the nearest point of the building's outline. (The windows once took their directions from the
+    footprint ring without its closing wall; along it the photos faced a corner, 30 deg off, 8 m
+    apart, and on the set-back building 5 of them made a model of their own.)"""
+    scene = _box_with_roof()
+    details = plan_details(scene)  # type: ignore[arg-type]
+    outline = shapely.union_all([lv.footprint for lv in scene.levels]).boundary  # type: ignore[attr-defined]
+    spacing = window_spacing_m(scene.camera, scene.plan.distance_m)  # type: ignore[attr-defined]
+    checked = 0
+    for mid, wp in details.walls.items():
+        if wp.layer.gimbal_pitch_deg < -30.0:  # the bridge ring: its own, wider spacing
+            continue
+        photos = [it for it in wp.legs.items if it.photo]
+        xy = np.array([it.xy for it in photos])
+        near = shapely.get_coordinates(shapely.shortest_line(shapely.points(xy), outline))[1::2]
+        normal = np.arctan2(near[:, 1] - xy[:, 1], near[:, 0] - xy[:, 0])
+        off = np.degrees(np.abs(np.angle(np.exp(1j * (np.array([it.heading for it in photos]) - normal)))))
+        square = np.sort([it.s_m for it, o in zip(photos, off) if o <= WINDOW_HEADING_DEG + 1.0])
+        total = float(closed_arclength(wp.safe.points)[-1])
+        gaps = np.diff(np.concatenate([square, [square[0] + total]]))
         assert gaps.max() <= spacing + 2.0 * scene.plan.path_sampling_m + 1e-6, (mid, gaps.max(), spacing)  # type: ignore[attr-defined]
         checked += 1
     assert checked >= 2
@@ -128,14 +157,27 @@ def test_the_coverage_plan_of_the_box_is_predicted_to_split() -> None:
     assert len(graph.components) >= 2
 
 
-def test_the_coverage_plan_says_it_is_not_planned_for_one_model(tmp_path: Path) -> None:
-    """``archcapture plan --coverage`` (as by default: the plan for reconstruction is opt-in) of the
-    box: the view graph predicts a split, and the report says the plan was not made for one model."""
-    out = tmp_path / "coverage"
-    command = ["plan", str(BOX_SITE), "-o", str(out), "--report", "fast", "--coverage"]
-    run = subprocess.run([sys.executable, "-m", "archcapture", *command], capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert run.returncode == 0, run.stderr
-    graph = json.loads((out / "viewgraph.json").read_text())
-    assert json.loads((out / "survey.json").read_text())["plan"]["for_reconstruction"] is False
-    assert len(graph["components"]) >= 2
-    assert "This is the coverage plan" in (out / "report.md").read_text()
+def test_plan_is_for_reconstruction_by_default_and_coverage_on_request(tmp_path: Path) -> None:
+    """``archcapture plan`` of the box: by default one predicted model; ``--coverage`` the fewest
+    photos for K views, which the view graph predicts to split, and whose report says it was not
+    planned for one model."""
+    graphs = {}
+    for name, extra in (("default", []), ("coverage", ["--coverage"])):
+        out = tmp_path / name
+        command = ["plan", str(BOX_SITE), "-o", str(out), "--report", "fast", *extra]
+        run = subprocess.run(
+            [sys.executable, "-m", "archcapture", *command],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert run.returncode == 0, run.stderr
+        graphs[name] = json.loads((out / "viewgraph.json").read_text())
+        said = "This is the coverage plan" in (out / "report.md").read_text()
+        assert said is (name == "coverage")
+        survey = json.loads((out / "survey.json").read_text())
+        assert survey["plan"]["for_reconstruction"] is (name == "default")
+    assert len(graphs["default"]["components"]) == 1
+    assert len(graphs["coverage"]["components"]) >= 2
+    assert len(graphs["coverage"]["nodes"]) < len(graphs["default"]["nodes"])
