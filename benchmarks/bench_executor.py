@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
+import shutil
 import signal
 import statistics
 import subprocess
@@ -172,6 +173,7 @@ def fly_precision(survey: Survey, tmp: Path, *, speed: float, kill_after: int | 
     with Journal.open(run_dir) as journal:
         tags = journal.geotags()
         shutters = [d for _, _, d in journal.events("shutter")]
+        reapproaches = [d for _, _, d in journal.events("reapproach")]
     planned = {it.id: it for m in survey.missions for it in m.photos}
     frame = LocalFrame(survey.origin.latitude_deg, survey.origin.longitude_deg, survey.origin.altitude_amsl_m)
     out: dict[str, list[float]] = {k: [] for k in ("h", "v", "d3", "yaw", "pitch", "true_d3")}
@@ -195,6 +197,7 @@ def fly_precision(survey: Survey, tmp: Path, *, speed: float, kill_after: int | 
     # why each shutter fired: at the pose, or the wait for it ran out ("hold over")
     out["at_pose"] = [float(sum(d["why"] == "pose" for d in shutters)), float(len(shutters))]
     out["waited_s"] = [float(d.get("waited_s", 0.0)) for d in shutters if d["why"] == "pose"]
+    out["reapproach"] = [float(len(reapproaches)), float(len({d["photo_id"] for d in reapproaches}))]
     return out
 
 
@@ -203,13 +206,16 @@ def _line(name: str, values: list[float], unit: str, absolute: bool = False) -> 
     return f"  {name:<34} median {np.median(np.abs(vals)):.2f} {unit}, max {np.max(np.abs(vals)):.2f} {unit}"
 
 
-def bench_precision(survey: Survey, speed: float) -> None:
+def bench_precision(survey: Survey, speed: float, keep: Path | None = None) -> None:
     runs = {}
     for label, kill in (("straight", None), ("kill -9 + resume", len(survey.photo_ids) // 3)):
         with tempfile.TemporaryDirectory() as tmp:
             started = time.monotonic()
             runs[label] = fly_precision(survey, Path(tmp), speed=speed, kill_after=kill)
             wall = time.monotonic() - started
+            if keep is not None:  # the run directories (journal, geotags) for a closer look
+                name = label.replace(" ", "").replace("+", "-")
+                shutil.copytree(Path(tmp) / "run", keep / name, dirs_exist_ok=True)
         r = runs[label]
         n, planned, distinct = (int(x) for x in r["photos"])
         print(f"{label}: {n} geotags for {planned} planned photos ({distinct} distinct), {wall:.0f} s wall at {speed:g}x")
@@ -223,6 +229,8 @@ def bench_precision(survey: Survey, speed: float) -> None:
         if fired:
             print(f"  shutter at the pose {pose} of {fired} (others: the wait ran out); "
                   f"wait for the pose median {np.median(r['waited_s'] or [0.0]):.1f} s, max {max(r['waited_s'] or [0.0]):.1f} s")
+        holds, photos = (int(x) for x in r["reapproach"])
+        print(f"  re-approached (the wait ran out, held at the pose anew): {holds} times, {photos} photos")
     _plot(runs)
 
 
@@ -262,12 +270,13 @@ def main() -> None:
         help="simulator speed; 1 = real time, as on a vehicle (faster, the executor's wall-clock latency "
         "is that many times longer in the vehicle's time)",
     )  # fmt: skip
+    parser.add_argument("--keep-runs", type=Path, help="copy the precision runs' directories here")
     parser.add_argument("--baseline", action="store_true", help="without --precise-capture (PX4's hold, then the shot)")
     args = parser.parse_args()
     if args.baseline:
         PRECISE.clear()
     survey = Survey.model_validate_json(args.survey.read_text()) if args.survey else box_116()
-    bench_precision(survey, args.speed)
+    bench_precision(survey, args.speed, args.keep_runs)
     if not args.precision:
         asyncio.run(bench_upload())
         asyncio.run(bench_photos())

@@ -13,6 +13,21 @@ on the relative altitude PX4 flies and reports *is* the plan's frame, and AMSL =
 relative. A disagreement larger than ``max_offset_m`` (a wrong site altitude, a geoid/ellipsoid
 mix-up) is not "corrected": the vehicle keeps its own home (heights above where it stands, the safe
 reading for clearance) and the run says so.
+
+That alone did not hold on PX4 SITL: PX4's home altitude follows EKF2's height resets in flight
+(486.5-488.5 m within one flight, 488.0 m set at the ground), and relative items follow home, so
+photos were up to 2.2 m off in AMSL. So once home is aligned the waypoints go up in AMSL
+(MAV_FRAME_GLOBAL, :func:`amsl_items`; PX4 keeps them as MAV_FRAME_GLOBAL_INT and flies them to
+its global position estimate's altitude, independent of home): the photo's AMSL height is then the
+plan's, whatever home does. Take-off and landing stay relative to home (the ground under the
+vehicle). Not aligned (the offset above ``max_offset_m``), the items stay relative: AMSL heights
+from a wrong site altitude would be metres off the ground.
+
+>>> from missions.mavlink_items import RawItem
+>>> wp = RawItem(seq=1, frame=3, command=16, x=47.0, y=8.0, z=10.0)
+>>> up = amsl_items([wp], 488.0)[0]
+>>> (up.frame, up.z), relative_items([up], 488.0)[0] == wp
+((0, 498.0), True)
 """
 
 from __future__ import annotations
@@ -24,9 +39,17 @@ from executor.control import Hub
 from executor.journal import Journal
 from executor.link import Link
 from missions.errors import FlightError
+from missions.mavlink_items import Command, Frame, RawItem
 from missions.model import Survey
 
-__all__ = ["align_home_altitude", "planned_amsl_m", "planned_height_m"]
+__all__ = [
+    "align_home_altitude",
+    "amsl_items",
+    "flies_amsl",
+    "planned_amsl_m",
+    "planned_height_m",
+    "relative_items",
+]
 
 log = logging.getLogger("executor.altitude")
 
@@ -54,6 +77,36 @@ def planned_height_m(survey: Survey, amsl_m: float) -> float:
     plan's frame; the plan's take-off AMSL is fixed.
     """
     return amsl_m - survey.takeoff.altitude_amsl_m
+
+
+_RELATIVE = (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT)
+_AMSL = (Frame.GLOBAL, Frame.GLOBAL_INT)
+
+
+def amsl_items(items: list[RawItem], takeoff_amsl_m: float) -> list[RawItem]:
+    """The items as uploaded once home is aligned: every waypoint (photo, transit, the safe way
+    home) in MAV_FRAME_GLOBAL at ``takeoff_amsl_m`` plus its height; the rest as it is (idempotent)."""
+    return [
+        it.model_copy(update={"frame": int(Frame.GLOBAL), "z": takeoff_amsl_m + it.z})
+        if it.command == Command.NAV_WAYPOINT and it.frame in _RELATIVE
+        else it
+        for it in items
+    ]
+
+
+def relative_items(items: list[RawItem], takeoff_amsl_m: float) -> list[RawItem]:
+    """Undo :func:`amsl_items` (a mission read back after a restart): heights above take-off again."""
+    return [
+        it.model_copy(update={"frame": int(Frame.GLOBAL_RELATIVE_ALT), "z": it.z - takeoff_amsl_m})
+        if it.command == Command.NAV_WAYPOINT and it.frame in _AMSL
+        else it
+        for it in items
+    ]
+
+
+def flies_amsl(items: list[RawItem]) -> bool:
+    """Whether an uploaded mission (read back) flies its waypoints in AMSL."""
+    return any(it.command == Command.NAV_WAYPOINT and it.frame in _AMSL for it in items)
 
 
 async def align_home_altitude(

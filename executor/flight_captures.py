@@ -234,18 +234,25 @@ class CaptureSteps(FlightState):
         if slot is None:
             return
         self._retakes[photo_id] = self._retakes.get(photo_id, 0) + 1
+        await self._fly_back_to(slot, "retake")
+        self.hub.event(
+            "retake", f"flight {self.number}: retaking photo {photo_id} at once", photo_id=photo_id
+        )
+
+    async def _fly_back_to(self, slot: PhotoSlot, what: str) -> None:
+        """Pause, upload the mission from ``slot``'s waypoint on and start it: PX4 flies (back) to
+        the pose and holds there anew. A fresh upload, not a pause and resume: PX4 resumes a mission
+        whose camera was triggering at the *previous* position item and replays the trigger
+        (`MissionBase::on_activation`, `cameraWasTriggering`), an extra image somewhere else."""
         await self.link.call("pause mission", self.link.mission.pause_mission)
         await self.link.wait_for(
             lambda s: s.mode is PxMode.HOLD or not s.link_alive(), timeout_s=10.0, what="HOLD mode"
         )
         self._expect = {PxMode.HOLD, PxMode.MISSION, PxMode.TAKEOFF}
-        await self._upload(self._retake_items(slot), f"retake {photo_id}")
-        await self._start_mission("retake")
+        await self._upload(self._retake_items(slot), f"{what} {slot.photo_id}")
+        await self._start_mission(what)
         self._odd_mode_since = None
         self._autopilot_mode = None
-        self.hub.event(
-            "retake", f"flight {self.number}: retaking photo {photo_id} at once", photo_id=photo_id
-        )
 
     def _check_watches(self, now: float) -> None:
         done = None

@@ -14,6 +14,7 @@ from executor.capture_accounting import GapTracker
 from executor.control import Hub
 from executor.journal import Journal
 from executor.link import Link, PxMode
+from executor.altitude import flies_amsl, relative_items
 from executor.precision import CaptureGate, PoseTolerance, planned_holds
 from executor.watchdog import StallWatch
 from missions.mavlink_items import RawItem, flight_items
@@ -194,6 +195,12 @@ class FlightState:
         # The planned holds (a mission read back after a restart carries the long unattended ones).
         self.raw = planned_holds(raw, self.options.pose.unattended_hold_s, self._planned_hold)
         self._gate = CaptureGate(self.options.pose)
+        # The plan's take-off AMSL once the waypoints fly AMSL (home aligned, executor.altitude);
+        # a mission read back after a restart says so itself. In memory the items stay relative.
+        self._amsl_base_m: float | None = None
+        if flies_amsl(self.raw):
+            self._flies_amsl()
+            self.raw = relative_items(self.raw, survey.takeoff.altitude_amsl_m)
         self.number = number
         self.attach_phase = attach_phase
         self.photos_total = photos_total if photos_total is not None else len(survey.photo_ids)
@@ -236,3 +243,8 @@ class FlightState:
         self._unexpected = 0  # unexpected errors in a row
         self._gaps = GapTracker(last=self._last_capture_index())
         self._to_request: list[int] = []
+
+    def _flies_amsl(self) -> None:
+        """From now on the waypoints go up in AMSL and the gate judges heights in AMSL."""
+        self._amsl_base_m = self.survey.takeoff.altitude_amsl_m
+        self._gate.amsl_base_m = self._amsl_base_m

@@ -9,7 +9,7 @@ import asyncio
 import dataclasses
 import time
 
-from executor.altitude import align_home_altitude
+from executor.altitude import align_home_altitude, amsl_items
 from executor.attribution import photo_slots
 from executor.flight_state import (
     _MISSION_ACTIVE,
@@ -48,9 +48,11 @@ class UploadSteps(FlightState):
             self.link.vehicle_limits = await read_vehicle_limits(self.link)
         for warning in check_vehicle_limits(self.survey, self.raw, self.link.vehicle_limits):
             self.hub.event("warning", warning)
-        await align_home_altitude(
+        aligned = await align_home_altitude(
             self.link, self.survey, self.journal, self.hub, max_offset_m=self.options.max_home_offset_m
         )
+        if aligned is not None:  # home is the plan's take-off altitude: waypoints fly AMSL
+            self._flies_amsl()
         if self.options.precise_capture:
             await self._tighten_heading()
             await self._fast_position()
@@ -87,6 +89,8 @@ class UploadSteps(FlightState):
 
     async def _upload(self, items: list[RawItem], what: str) -> None:
         wire = wire_holds(items, self.options.pose.unattended_hold_s) if self.options.precise_capture else items
+        if self._amsl_base_m is not None:
+            wire = amsl_items(wire, self._amsl_base_m)
         dumped = [it.model_dump() for it in wire]
         if self.number is None:
             self.number = self.journal.start_flight(

@@ -17,6 +17,7 @@ from executor.flight_state import (
 )
 from executor.link import PxMode, Snapshot
 from executor.messages import Progress
+from executor.precision import Shot
 from executor.timing import leg_time_s, remaining_time_s
 from missions.errors import FlightError
 from missions.geodesy import distance_m
@@ -135,30 +136,39 @@ class WatchSteps(FlightState):
             now_s=now,
             vehicle_s=vehicle_s if math.isfinite(vehicle_s) else now,
             hold_s={s.waypoint_seq: float(self.raw[s.waypoint_seq].param1 or 0.0) for s in open_slots},
+            may_reapproach=not self._low_battery,
         )
         if due is None:
             return
         slot = due.slot
-        self.journal.record_event(
-            "shutter",
-            {
-                "photo_id": slot.photo_id,
-                "why": due.why,
-                "horizontal_m": round(due.error.horizontal_m, 3),
-                "vertical_m": round(due.error.vertical_m, 3),
-                "waited_s": round(due.waited_s, 2),
-                "ahead_s": round(due.ahead_s, 3),
-                "refused": due.refused,
-            },
-        )
+        if due.why == "re-approach":
+            await self._reapproach(due)
+            return
         # Its capture is awaited now (before PX4's MISSION_ITEM_REACHED for it, which may lag):
         # the attribution takes it for this photo, and a capture that never comes is a miss.
         self._track.watches.setdefault(
             slot.photo_id, _PhotoWatch(slot.photo_id, time.monotonic() + self.options.miss_grace_s)
         )
         self._gate.lag.shot_sent(slot.photo_id, self.link.vehicle_time_s())
-        if await self._shutter_now(slot.photo_id):
+        # The shot first, the journal after: the gate predicted the pose at the shutter from the
+        # sample's age and the learned lag, and a journal commit (an fsync, tenths of a second on a
+        # loaded disk) in between would fire it later than predicted, wherever the vehicle is by then.
+        shot = await self._shutter_now(slot.photo_id)
+        self.journal.record_event("shutter", _shot_detail(due))
+        if shot:
             await self._skip_capture_item(slot.waypoint_seq, slot.capture_seq)
+
+    async def _reapproach(self, due: Shot) -> None:
+        """The wait for the pose ran out (a gust kept the vehicle off): hold at the pose anew, from a
+        fresh upload (the wire's hold stays what PX4 holds unattended, never longer)."""
+        self.journal.record_event("reapproach", _shot_detail(due))
+        self.hub.event(
+            "reapproach",
+            f"flight {self.number}: photo {due.slot.photo_id} not at its pose after {due.waited_s:.0f} s "
+            f"({due.error.distance_m:.2f} m off): holding there again",
+            photo_id=due.slot.photo_id,
+        )
+        await self._fly_back_to(due.slot, "re-approach")
 
     async def _shutter_now(self, photo_id: str) -> bool:
         """MAV_CMD_DO_DIGICAM_CONTROL (shoot): PX4's camera_trigger takes it in any mode, a mission
@@ -313,3 +323,15 @@ class WatchSteps(FlightState):
             ),
         )
 
+
+def _shot_detail(due: Shot) -> dict[str, object]:
+    """A gate decision as the journal keeps it (`shutter` / `reapproach` events)."""
+    return {
+        "photo_id": due.slot.photo_id,
+        "why": due.why,
+        "horizontal_m": round(due.error.horizontal_m, 3),
+        "vertical_m": round(due.error.vertical_m, 3),
+        "waited_s": round(due.waited_s, 2),
+        "ahead_s": round(due.ahead_s, 3),
+        "refused": due.refused,
+    }

@@ -17,9 +17,12 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
   during the hold) and then jumps past the waypoint's own IMAGE_START_CAPTURE item
   (MISSION_SET_CURRENT to the item after it), so the hold ends and the photo is taken once
   (executor.flight_watch; docs/executor.md);
-* if that never happens (a long gust), the executor shoots when ``max_wait_s`` is over (vehicle time:
-  a fast-time simulator runs faster than the executor's clock); with the executor gone (kill -9, a
-  hand-over) PX4 shoots after ``unattended_hold_s`` and flies on;
+* if that never happens (a long gust), the executor re-approaches when ``max_wait_s`` is over
+  (vehicle time: a fast-time simulator runs faster than the executor's clock): it pauses and uploads
+  the mission again from the photo's waypoint, so PX4 holds there anew, a fresh ``unattended_hold_s``
+  on the wire (``reapproaches`` times per photo; only then is the photo shot wherever the vehicle is,
+  "hold over"). The wire's hold never grows: with the executor gone (kill -9, a hand-over) PX4
+  shoots after ``unattended_hold_s`` and flies on, as before;
 * MIS_YAW_ERR is lowered to the heading tolerance, because PX4 keeps the heading where it
   accepted it (the heading has to be right before the hold starts).
 
@@ -112,6 +115,9 @@ class PoseTolerance:
     # velocity is only as good as the velocity stays, so a long lag (a loaded machine, fast time)
     # asks for a slower vehicle
     motion_m: float = 0.2
+    # A wait that ran out re-approaches the pose this often (a fresh hold) before the photo is shot
+    # wherever the vehicle is: a gust that outlasts one 12 s wait (4 s correlation) rarely outlasts two.
+    reapproaches: int = 2
     fresh_s: float = 0.5  # a position older than this (wall) is not judged
     unattended_hold_s: float = 15.0  # the hold on the wire: PX4 shoots by itself after it
     shutter_lag_s: float = 0.1  # first guess of decision-to-shutter (vehicle s), then learned (ShutterLag)
@@ -153,10 +159,17 @@ class PoseError:
         return math.hypot(self.horizontal_m, self.vertical_m)
 
 
-def pose_error(snap: Snapshot, slot: PhotoSlot, planned_heading: float | None, ahead_s: float = 0.0) -> PoseError:
+def pose_error(
+    snap: Snapshot,
+    slot: PhotoSlot,
+    planned_heading: float | None,
+    ahead_s: float = 0.0,
+    amsl_base_m: float | None = None,
+) -> PoseError:
     """Where the vehicle will be against ``slot`` ``ahead_s`` vehicle seconds after ``snap`` (its
-    estimate moved on by its own velocity; heights relative to home, which is the plan's take-off
-    altitude, :mod:`executor.altitude`).
+    estimate moved on by its own velocity). Heights in AMSL when the items fly AMSL (``amsl_base_m``,
+    the plan's take-off altitude: PX4's home, and so its relative altitude, moves with EKF2's height
+    resets in flight), else relative to home (:mod:`executor.altitude`).
 
     Why ahead: the shutter fires a telemetry age plus a command's way after the sample was taken;
     gusts move a holding vehicle at decimetres a second, so judging the sample itself shoots where
@@ -169,7 +182,10 @@ def pose_error(snap: Snapshot, slot: PhotoSlot, planned_heading: float | None, a
         north -= snap.north_m_s * ahead_s
         east -= snap.east_m_s * ahead_s
     climb = snap.climb_rate_m_s * ahead_s if ahead_s > 0.0 and math.isfinite(snap.climb_rate_m_s) else 0.0
-    vertical = snap.relative_altitude_m + climb - slot.relative_altitude_m
+    if amsl_base_m is not None and math.isfinite(snap.absolute_altitude_m):
+        vertical = snap.absolute_altitude_m + climb - (amsl_base_m + slot.relative_altitude_m)
+    else:
+        vertical = snap.relative_altitude_m + climb - slot.relative_altitude_m
     heading = (
         angle_diff_deg(snap.heading_deg, planned_heading)
         if planned_heading is not None and math.isfinite(snap.heading_deg)
@@ -180,8 +196,9 @@ def pose_error(snap: Snapshot, slot: PhotoSlot, planned_heading: float | None, a
 
 @dataclass(frozen=True)
 class Shot:
-    """The gate's decision: shoot ``slot`` now, why, the error judged (at the predicted shutter time
-    for "pose"), after how long at the pose and how far ahead it looked (vehicle seconds)."""
+    """The gate's decision: shoot ``slot`` now ("pose", "hold over") or hold there anew
+    ("re-approach"), the error judged (at the predicted shutter time for "pose"), after how long at
+    the pose and how far ahead it looked (vehicle seconds)."""
 
     slot: PhotoSlot
     why: str
@@ -227,7 +244,9 @@ class CaptureGate:
         self.fired: set[int] = set()  # waypoint seqs whose capture was triggered (this upload)
         self.waits: dict[int, float] = {}  # waypoint seq -> when the hold was first seen
         self.refused: dict[int, Counter[str]] = {}  # waypoint seq -> ticks refused, by reason
+        self.reapproached: Counter[str] = Counter()  # photo id -> holds asked anew (kept over uploads)
         self.lag = ShutterLag(tolerance.shutter_lag_s)  # kept over uploads: the link stays the same
+        self.amsl_base_m: float | None = None  # the plan's take-off AMSL once the items fly AMSL
 
     def reset(self) -> None:
         """A new upload: new sequence numbers."""
@@ -244,8 +263,10 @@ class CaptureGate:
         now_s: float,
         vehicle_s: float,
         hold_s: dict[int, float],
+        may_reapproach: bool = True,
     ) -> Shot | None:
-        """The photo to shoot now, why ("pose" or "hold over") and the error judged, or None.
+        """The photo to shoot now, why ("pose" or "hold over") and the error judged, or None; or a
+        "re-approach" (hold there anew) when the wait ran out and ``may_reapproach``.
 
         Only while MISSION_CURRENT is that photo's waypoint; the wait starts once the vehicle is
         inside the acceptance radius and lasts the planned hold (vehicle seconds ``vehicle_s``);
@@ -257,20 +278,25 @@ class CaptureGate:
         if slot is None or slot.waypoint_seq in self.fired or not snap.has_position:
             return None
         heading = planned_heading.get(slot.waypoint_seq)
+        base = self.amsl_base_m
         if slot.waypoint_seq not in self.waits and pose_error(snap, slot, heading).horizontal_m > ARRIVED_M:
             return None  # still on the way
         waited = vehicle_s - self.waits.setdefault(slot.waypoint_seq, vehicle_s)
         tol = self.tolerance
         # hold_s is the planned hold plus the budgeted wait; the wait may run on to max_wait_s
         limit = hold_s.get(slot.waypoint_seq, 0.0) - tol.expected_wait_s + tol.max_wait_s
-        limit = min(limit, tol.unattended_hold_s - 1.0)  # before PX4 ends the wire's hold by itself
+        limit = min(limit, tol.unattended_hold_s - 2.0)  # before PX4 ends the wire's hold by itself
         if waited >= limit:
             self.fired.add(slot.waypoint_seq)
             refused = dict(self.refused.get(slot.waypoint_seq, {}))
-            return Shot(slot, "hold over", pose_error(snap, slot, heading), waited, 0.0, refused)
+            why = "hold over"
+            if may_reapproach and self.reapproached[slot.photo_id] < tol.reapproaches:
+                self.reapproached[slot.photo_id] += 1
+                why = "re-approach"
+            return Shot(slot, why, pose_error(snap, slot, heading, amsl_base_m=base), waited, 0.0, refused)
         age_s = now_s - snap.position_t
         ahead_s = max(0.0, age_s) * snap.clock_rate + self.lag.seconds
-        error = pose_error(snap, slot, heading, ahead_s)
+        error = pose_error(snap, slot, heading, ahead_s, base)
         refusal = _refusal(snap, error, tol, waited_s=waited, age_s=age_s, ahead_s=ahead_s)
         if refusal is not None:
             self.refused.setdefault(slot.waypoint_seq, Counter())[refusal] += 1

@@ -40,15 +40,25 @@ def _param(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
+_INT_FRAME = {
+    Frame.GLOBAL_RELATIVE_ALT: Frame.GLOBAL_RELATIVE_ALT_INT,
+    Frame.GLOBAL_RELATIVE_ALT_INT: Frame.GLOBAL_RELATIVE_ALT_INT,
+    Frame.GLOBAL: Frame.GLOBAL_INT,
+    Frame.GLOBAL_INT: Frame.GLOBAL_INT,
+}
+
+
 def to_mavsdk(items: Sequence[RawItem]) -> list[MavItem]:
-    """RawItems as mavsdk MissionItems: positions in degE7 with frame 6, None params as NaN."""
+    """RawItems as mavsdk MissionItems: positions in degE7 with frame 6 (relative) or 5 (AMSL, the
+    integer frames PX4 keeps and downloads), None params as NaN."""
     out = []
     for seq, item in enumerate(items):
-        position = item.frame in (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT)
+        frame = _INT_FRAME.get(item.frame, item.frame)
+        position = frame in _INT_FRAME.values()
         out.append(
             MavItem(
                 seq=seq,
-                frame=int(Frame.GLOBAL_RELATIVE_ALT_INT) if position else int(item.frame),
+                frame=int(frame),
                 command=int(item.command),
                 current=1 if seq == 0 else 0,
                 autocontinue=int(item.autocontinue),

@@ -60,11 +60,13 @@ class Command(IntEnum):
 
 
 class Frame(IntEnum):
-    """MAV_FRAME values: positions relative to home (3; 6 is its integer twin on the wire)."""
+    """MAV_FRAME values: positions relative to home (3; 6 is its integer twin on the wire) or AMSL
+    (0; 5 on the wire, what PX4 keeps and downloads)."""
 
     GLOBAL = 0
     MISSION = 2
     GLOBAL_RELATIVE_ALT = 3
+    GLOBAL_INT = 5
     GLOBAL_RELATIVE_ALT_INT = 6
 
 
@@ -78,7 +80,7 @@ DEFAULT_ACCEPTANCE_RADIUS_M = float(DroneLimits.model_fields["acceptance_radius_
 class RawItem(BaseModel):
     """One MAVLink mission item.
 
-    For position frames (3, 6) ``x``/``y`` are latitude/longitude in degrees (the uploader scales
+    For position frames (3, 6; AMSL: 0, 5) ``x``/``y`` are latitude/longitude in degrees (the uploader scales
     them to degE7); for the mission frame (2) they are param5/param6 as they go on the wire.
     ``None`` params mean NaN ("unset"), which MAVSDK's JSON wants as ``null``.
     """

@@ -198,9 +198,15 @@ class Simulator:
             # Arming shows only --armed-lag-s later: PX4's armed flag reaches a client with a
             # later heartbeat than the ack, the lag behind run 3's phantom flights ("started" and
             # "landed" in the same second); the lag stays inside PX4's preflight auto-disarm window.
+            # The 1 Hz heartbeats in between go on, saying disarmed (Telemetry.reported_armed).
             stream = self.telemetry.streams["HEARTBEAT"]
             only_armed = self._last_mode_key is not None and mode_key[0] == self._last_mode_key[0]
-            stream.next_due = min(stream.next_due, now + self.o.armed_lag_s) if only_armed else 0.0
+            arming = v.armed and (self._last_mode_key is None or not self._last_mode_key[1])
+            if arming:
+                self.telemetry.armed_at = now
+            self.telemetry.armed_lag_s = self.o.armed_lag_s
+            lagged = only_armed or arming
+            stream.next_due = min(stream.next_due, now + self.o.armed_lag_s) if lagged else 0.0
             self._last_mode_key = mode_key
         for msg in self.telemetry.due(now, on_error=lambda name: log.exception("building %s failed", name)):
             self._broadcast(msg, AUTOPILOT_COMPID)
@@ -447,6 +453,8 @@ class Simulator:
             self.mission.fail_uploads += int(fault.get("count", 1))
         elif name == "battery_drop":
             self.vehicle.battery.drop_to(fault.get("to", 0.2))
+        elif name == "home_shift":
+            self.vehicle.shift_home_altitude(fault.get("by", 0.0))
         elif name == "reboot":
             until = time.monotonic() + fault.get("seconds", 3.0)
             for link in self.links:

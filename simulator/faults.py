@@ -14,7 +14,10 @@ Specs are ``NAME:key=value,key=value``:
 * ``upload_link_drop:seconds=3,count=1`` - the link goes down (as ``link_drop``) the moment the next
   mission upload starts (MISSION_COUNT), in the middle of the transfer;
 * ``battery_drop:at=40,to=0.2`` - the charge falls to ``to`` at simulated second ``at``;
-* ``miss_capture:index=3`` or ``miss_capture:count=1`` - that image (or the next N) is never taken.
+* ``miss_capture:index=3`` or ``miss_capture:count=1`` - that image (or the next N) is never taken;
+* ``home_shift:at=40,by=-1.5`` - PX4's home altitude moves by ``by`` metres (EKF2's height reset in
+  flight: on PX4 SITL home moved 486.5-488.5 m within one flight, 488.0 m set at the ground). Items
+  relative to home and the reported relative altitude follow it; AMSL items and AMSL reports do not.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ FAULT_NAMES = (
     "delay",
     "deny",
     "fail_upload",
+    "home_shift",
     "link_drop",
     "miss_capture",
     "upload_link_drop",
@@ -38,6 +42,7 @@ _KEYS = {
     "delay": {"cmd", "command", "count", "seconds"},
     "fail_upload": {"count"},
     "battery_drop": {"at", "to"},
+    "home_shift": {"at", "by"},
     "miss_capture": {"index", "count"},
     "upload_link_drop": {"seconds", "count"},
     "reboot": {"at", "seconds"},
@@ -92,6 +97,8 @@ def parse_fault(spec: str) -> FaultSpec:
         _ = fault.command
     if name == "battery_drop" and "to" not in args:
         raise FaultError(f"fault {spec!r}: field 'to' is required")
+    if name == "home_shift" and "by" not in args:
+        raise FaultError(f"fault {spec!r}: field 'by' is required")
     return fault
 
 
@@ -114,4 +121,6 @@ def fault_from_json(obj: dict[str, object]) -> FaultSpec:
         _ = fault.command
     if name == "battery_drop" and "to" not in args:
         raise FaultError(f"fault {name!r}: field 'to' is required")
+    if name == "home_shift" and "by" not in args:
+        raise FaultError(f"fault {name!r}: field 'by' is required")
     return fault

@@ -10,6 +10,7 @@ BATTERY_STATUS voltages/current as SIH reports them).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -63,6 +64,8 @@ class Telemetry:
     def __init__(self, vehicle: Vehicle, sysid: int, unix0_us: int, rate_scale: float = 1.0) -> None:
         self.v = vehicle
         self.sysid = sysid
+        self.armed_lag_s = 0.0  # wall seconds from arming to the first heartbeat that shows it
+        self.armed_at: float | None = None  # wall time of the last arming
         self.unix0_us = unix0_us
         self.streams: dict[str, _Stream] = {
             name: _Stream(name, 1.0 / (hz * rate_scale) if hz > 0 else 0.0)
@@ -143,15 +146,26 @@ class Telemetry:
         v = self.v
         if not v.ready:
             return MAV_STATE_UNINIT
-        if v.armed and (v.failsafe_active or v.battery.state >= ChargeState.CRITICAL):
+        armed = self.reported_armed()
+        if armed and (v.failsafe_active or v.battery.state >= ChargeState.CRITICAL):
             return MAV_STATE_CRITICAL
-        return MAV_STATE_ACTIVE if v.armed else MAV_STATE_STANDBY
+        return MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY
+
+    def reported_armed(self, now: float | None = None) -> bool:
+        """The armed flag as PX4's HEARTBEAT carries it: arming shows only ``armed_lag_s`` (wall)
+        after it happened, so the 1 Hz heartbeats in between still say disarmed (PX4 run 3: the
+        flag reached the client with a later heartbeat than the arm ack; in MISSION mode left over
+        from the last flight such a heartbeat looks like a mission running, disarmed, on the ground)."""
+        if not self.v.armed:
+            return False
+        now = time.monotonic() if now is None else now
+        return self.armed_at is None or now - self.armed_at >= self.armed_lag_s
 
     def heartbeat(self) -> mavlink.MAVLink_message:
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_QUADROTOR,
             mavlink.MAV_AUTOPILOT_PX4,
-            base_mode_for(self.v.armed),
+            base_mode_for(self.reported_armed()),
             custom_mode_for(self.v.mode),
             self.system_status(),
             3,

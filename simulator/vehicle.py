@@ -172,6 +172,12 @@ class Vehicle:
         self.home_manual = True
         self.truth("home_set", home_amsl=alt_amsl)
 
+    def shift_home_altitude(self, by_m: float) -> None:
+        """EKF2's height reset moves PX4's home altitude in flight (the ``home_shift`` fault): heights
+        relative to home move with it, AMSL ones stay."""
+        self.home_amsl_est += by_m
+        self.truth("home_shift", by_m=by_m, home_amsl=self.home_amsl_est)
+
     def height_of(self, z: float, relative: bool) -> float:
         """A mission altitude (above PX4's home, or AMSL) as a height in the estimator's frame."""
         return z + self.home_offset_m if relative else z - self.home[2]

@@ -197,6 +197,44 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
     assert sum(w == "pose" for w in why.values()) > len(why) / 2, why
 
 
+@run_async
+async def test_photos_keep_their_amsl_height_when_px4s_home_moves_in_flight(
+    tmp_path: Path, noise_m: float
+) -> None:
+    """PX4 SITL: PX4's home altitude follows EKF2's height resets in flight (486.5-488.5 m within one
+    flight, 488.0 m set at the ground), and items relative to home follow it: photos were up to 2.2 m
+    off the plan in AMSL. With home aligned the waypoints fly AMSL, so after home moves by 2 m in
+    the air every photo is still within PX4's altitude acceptance (NAV_MC_ALT_RAD 0.8 m) of its
+    planned AMSL height, judged from the capture's own AMSL altitude (and, in ideal conditions, the
+    simulator's true altitude)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, **realistic(noise_m)) as sim:
+
+        async def shift_home() -> None:
+            while len(truth_captures(sim)) < 1:  # noqa: ASYNC110 (the simulator's truth log, polled)
+                await asyncio.sleep(0.05)
+            await asyncio.to_thread(sim.control, {"fault": "home_shift", "by": 2.0})
+
+        shifter = asyncio.create_task(shift_home())
+        summary = await run_survey(
+            survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
+        )
+        await shifter
+        assert summary.complete
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        truth = sim.truth()
+    assert [r["by_m"] for r in truth if r["event"] == "home_shift"] == [2.0]
+    takeoff = survey.takeoff.altitude_amsl_m
+    planned = {it.id: takeoff + it.relative_altitude_m for m in survey.missions for it in m.photos}
+    off = {t.photo_id: round(t.altitude_amsl_m - planned[t.photo_id], 2) for t in tags}
+    assert all(abs(v) <= NAV_MC_ALT_RAD_M for v in off.values()), off
+    if noise_m == 0:
+        shots = [r for r in truth if r["event"] == "capture"]
+        assert all(abs(r["alt_amsl"] - min(planned.values())) <= NAV_MC_ALT_RAD_M for r in shots), shots
+
+
 def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path, noise_m: float) -> None:
     """PX4 run 3: after 'Mission finished, landed' PX4 stays in MISSION mode, disarmed, and its armed
     flag shows only with a later heartbeat than the arm ack. A stale MISSION heartbeat once made

@@ -553,21 +553,36 @@ def test_the_gate_shoots_where_the_vehicle_will_be_when_the_shutter_fires() -> N
 
 
 def test_the_gate_waits_no_longer_than_its_limit_and_never_past_px4s_own_hold() -> None:
-    """Off the pose for the whole wait, the photo is taken when the wait runs out ("hold over"),
-    always before the wire's hold would make PX4 shoot by itself."""
+    """Off the pose for the whole wait, the photo is held at anew ("re-approach", a fresh upload:
+    the wire's hold never grows) ``reapproaches`` times, then taken where the vehicle is ("hold
+    over"); always before the wire's hold would make PX4 shoot by itself (2 s left for the pause)."""
     slot, frame = _slot_and_frame()
     tol = PoseTolerance()
     gate = CaptureGate(tol)
     off = _holding(frame, north_m=1.2, north_m_s=0.0, age_s=0.05, now=100.0)
     hold = {3: 1.0 + tol.expected_wait_s}  # a planned 1 s hold with the budgeted wait
-    assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=10.0, hold_s=hold) is None
-    assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=10.0 + tol.max_wait_s, hold_s=hold) is None
-    shot = gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0 + tol.max_wait_s, hold_s=hold)
-    assert shot is not None and shot.why == "hold over" and shot.refused == {"off": 2}
+    whys = []
+    for upload in range(tol.reapproaches + 1):
+        t0 = 100.0 * upload
+        assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=t0 + 10.0, hold_s=hold) is None
+        just_before = t0 + 10.0 + tol.max_wait_s
+        assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=just_before, hold_s=hold) is None
+        shot = gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=just_before + 1.0, hold_s=hold)
+        assert shot is not None and shot.refused == {"off": 2}
+        whys.append(shot.why)
+        gate.reset()  # the re-approach's upload
+    assert whys == ["re-approach"] * tol.reapproaches + ["hold over"]
+    low_battery = CaptureGate(tol)  # no time for another hold: the photo is taken as it is
+    assert low_battery.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
+    late = low_battery.due(
+        off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=13.0, hold_s=hold, may_reapproach=False
+    )
+    assert late is not None and late.why == "hold over"
     long_hold = CaptureGate(tol)
     assert long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s={3: 30.0}) is None
-    late = long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=tol.unattended_hold_s - 1.0, hold_s={3: 30.0})
-    assert late is not None and late.why == "hold over"
+    last_moment = tol.unattended_hold_s - 2.0
+    late = long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=last_moment, hold_s={3: 30.0})
+    assert late is not None and late.why == "re-approach"
 
 
 def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
