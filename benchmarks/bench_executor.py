@@ -173,7 +173,7 @@ def fly_precision(survey: Survey, tmp: Path, *, speed: float, kill_after: int | 
     with Journal.open(run_dir) as journal:
         tags = journal.geotags()
         shutters = [d for _, _, d in journal.events("shutter")]
-        reapproaches = [d for _, _, d in journal.events("reapproach")]
+        reapproaches = [d for _, _, d in journal.events("reapproach") if "why" in d]
     planned = {it.id: it for m in survey.missions for it in m.photos}
     frame = LocalFrame(survey.origin.latitude_deg, survey.origin.longitude_deg, survey.origin.altitude_amsl_m)
     out: dict[str, list[float]] = {k: [] for k in ("h", "v", "d3", "yaw", "pitch", "true_d3")}

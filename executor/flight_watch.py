@@ -161,12 +161,11 @@ class WatchSteps(FlightState):
     async def _reapproach(self, due: Shot) -> None:
         """The wait for the pose ran out (a gust kept the vehicle off): hold at the pose anew, from a
         fresh upload (the wire's hold stays what PX4 holds unattended, never longer)."""
-        self.journal.record_event("reapproach", _shot_detail(due))
-        self.hub.event(
+        self.hub.event(  # the journal keeps it too, with the gate's figures
             "reapproach",
             f"flight {self.number}: photo {due.slot.photo_id} not at its pose after {due.waited_s:.0f} s "
             f"({due.error.distance_m:.2f} m off): holding there again",
-            photo_id=due.slot.photo_id,
+            **_shot_detail(due),
         )
         await self._fly_back_to(due.slot, "re-approach")
 

@@ -28,7 +28,7 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
 
 >>> tol = PoseTolerance()
 >>> [round(tol.position_after(t), 2) for t in (0.0, 6.0, 9.0, 60.0)]  # widens with the wait, bounded
-[0.15, 0.3, 0.45, 0.6]
+[0.15, 0.3, 0.38, 0.45]
 """
 
 from __future__ import annotations
@@ -107,7 +107,10 @@ class PoseTolerance:
     position_m: float = 0.15
     settled_m: float = 0.3
     settle_s: float = 6.0
-    widest_m: float = 0.6
+    # The issue's 0.8 m less what the shutter lands off its prediction late in a gust (up to 0.3 m
+    # at 1.6 m/s in the 116-photo benchmark with a 0.6 m tolerance: one photo 0.85 m off). A wait
+    # that runs out re-approaches, so the tolerance need not widen further to avoid a hold-over.
+    widest_m: float = 0.45
     max_wait_s: float = 12.0
     heading_deg: float = 2.0
     speed_m_s: float = 0.8  # slower than this (PX4 holds with gusts pushing it about)

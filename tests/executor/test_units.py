@@ -600,17 +600,17 @@ def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
 
 def test_a_vehicle_pushed_about_by_a_long_gust_is_shot_moving_before_the_wait_runs_out() -> None:
     """Late in the wait the speed allowed widens with the position tolerance: a vehicle swinging
-    through its pose at 1.2 m/s is refused early (its pose is no settled one) and taken after 11 s
+    through its pose at 1.1 m/s is refused early (its pose is no settled one) and taken after 11 s
     (predicted along its velocity), not left to the end of the wait wherever it is then."""
     slot, frame = _slot_and_frame()
-    swinging = _holding(frame, north_m=-0.1, north_m_s=1.2, age_s=0.0, now=100.0)
+    swinging = _holding(frame, north_m=-0.1, north_m_s=1.1, age_s=0.0, now=100.0)
     gate = CaptureGate(PoseTolerance(shutter_lag_s=0.1))
     hold = {3: 1.0 + gate.tolerance.expected_wait_s}
     assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
     assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=5.0, hold_s=hold) is None
     shot = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0, hold_s=hold)
     assert shot is not None and shot.why == "pose" and shot.refused == {"moving": 2}
-    assert abs(shot.error.horizontal_m - 0.02) < 0.01  # where it will be at the shutter: 0.12 m on
+    assert abs(shot.error.horizontal_m - 0.01) < 0.005  # where it will be at the shutter: 0.11 m on
 
 
 def test_camera_images_take_a_geotag_recorded_without_its_event_as_geotagged(tmp_path: Path) -> None:

@@ -83,5 +83,6 @@ def judge_run(run_dir: Path, survey: PlannedSurvey) -> dict[str, float]:
         "flights": len({row["flight"] for row in tags}),
         "horizontal_median_m": horizontal[len(horizontal) // 2],
         "horizontal_max_m": horizontal[-1],
+        "vertical_median_m": sorted(vertical)[len(vertical) // 2],
         "vertical_max_m": max(vertical),
     }

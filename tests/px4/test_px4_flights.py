@@ -101,8 +101,8 @@ def test_precise_capture_shoots_at_the_pose_on_px4(
     once, no duplicate from the mission's own capture item), and the photos are closer to their
     poses than PX4's own trigger at the end of the hold puts them (horizontal median 0.87-0.94 m in
     the runs without it, docs/px4.md): at most half that. The outsider's bounds of judge_run hold
-    too, AMSL height included (failed on 2026-12-24, 2.18 m: PX4 flies heights above its home, whose
-    AMSL altitude moved with EKF2; SIH's truth put the vehicle 0.8-3.0 m off: docs/px4.md)."""
+    too, AMSL height included (failed on 2026-12-24, 2.18 m, when the waypoints flew heights above
+    PX4's home, whose AMSL altitude moved with EKF2; they now fly AMSL: docs/px4.md)."""
     run_dir = tmp_path / "run"
     with running_px4(px4_build, tmp_path / "px4", box_survey.home, battery_s(box_survey)) as px4:
         started = time.monotonic()
