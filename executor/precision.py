@@ -113,10 +113,13 @@ class PoseTolerance:
     widest_m: float = 0.45
     max_wait_s: float = 12.0
     heading_deg: float = 2.0
-    speed_m_s: float = 0.8  # slower than this (PX4 holds with gusts pushing it about)
-    # ... and moving no more than this between the sample and the shutter: the prediction along the
-    # velocity is only as good as the velocity stays, so a long lag (a loaded machine, fast time)
-    # asks for a slower vehicle
+    # Slower than this (PX4 holds with gusts pushing it about), and moving no more than ``motion_m``
+    # between the sample and the shutter: the prediction along the velocity is only as good as the
+    # velocity stays, so a long lag (a loaded machine, fast time) asks for a slower vehicle. Neither
+    # widens with the wait (they once did, to catch a long gust before the wait ran out: in the
+    # 116-photo benchmark a shot at 1.2 m/s then landed 0.84 m off, 0.42 m from its prediction; a
+    # long gust now gets a re-approach instead).
+    speed_m_s: float = 0.8
     motion_m: float = 0.2
     # A wait that ran out re-approaches the pose this often (a fresh hold) before the photo is shot
     # wherever the vehicle is: a gust that outlasts one 12 s wait (4 s correlation) rarely outlasts two.
@@ -128,16 +131,6 @@ class PoseTolerance:
     # wait for the pose measured in the simulator with gusts (the longest is ``max_wait_s``; the
     # in-flight time model turns home early if waits run long).
     expected_wait_s: float = 5.0
-
-    def motion_after(self, waited_s: float) -> tuple[float, float]:
-        """The speed (m/s) and the motion to the shutter (m) allowed after waiting ``waited_s``.
-
-        They widen with the position tolerance once it is past ``settled_m``: in a long gust the
-        vehicle is pushed about for many seconds, and a shot predicted along a 1 m/s velocity is
-        still better than the one at the end of the wait, wherever the vehicle is then.
-        """
-        k = max(1.0, self.position_after(waited_s) / self.settled_m)
-        return self.speed_m_s * k, self.motion_m * k
 
     def position_after(self, waited_s: float) -> float:
         """The 3-D position tolerance after waiting ``waited_s`` at the pose."""
@@ -314,7 +307,7 @@ def _refusal(
     """Why the vehicle is not at its pose now (None: it is): a stale position, moving, off the pose."""
     if age_s > tol.fresh_s:
         return "stale"
-    speed, (speed_limit, motion_limit) = snap.ground_speed_m_s, tol.motion_after(waited_s)
+    speed, speed_limit, motion_limit = snap.ground_speed_m_s, tol.speed_m_s, tol.motion_m
     if not (math.isfinite(speed) and speed <= speed_limit and speed * ahead_s <= motion_limit):
         return "moving"
     if math.isfinite(snap.climb_rate_m_s) and abs(snap.climb_rate_m_s) > speed_limit:

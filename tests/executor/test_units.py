@@ -598,19 +598,24 @@ def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
     assert abs(lag.seconds - (0.1 + lag.weight * 0.4)) < 1e-9
 
 
-def test_a_vehicle_pushed_about_by_a_long_gust_is_shot_moving_before_the_wait_runs_out() -> None:
-    """Late in the wait the speed allowed widens with the position tolerance: a vehicle swinging
-    through its pose at 1.1 m/s is refused early (its pose is no settled one) and taken after 11 s
-    (predicted along its velocity), not left to the end of the wait wherever it is then."""
+def test_a_vehicle_pushed_about_by_a_long_gust_is_held_at_its_pose_anew_not_shot_moving() -> None:
+    """A vehicle swinging through its pose at 1.1 m/s is refused for the whole wait, however long
+    (a shot predicted along that velocity landed 0.42 m from its prediction late in a gust in the
+    benchmark), and re-approached when the wait runs out; slowed to 0.5 m/s at the pose it is taken."""
     slot, frame = _slot_and_frame()
     swinging = _holding(frame, north_m=-0.1, north_m_s=1.1, age_s=0.0, now=100.0)
     gate = CaptureGate(PoseTolerance(shutter_lag_s=0.1))
     hold = {3: 1.0 + gate.tolerance.expected_wait_s}
-    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
-    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=5.0, hold_s=hold) is None
-    shot = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0, hold_s=hold)
-    assert shot is not None and shot.why == "pose" and shot.refused == {"moving": 2}
-    assert abs(shot.error.horizontal_m - 0.01) < 0.005  # where it will be at the shutter: 0.11 m on
+    for t in (0.0, 5.0, 11.0, 12.5):
+        assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=t, hold_s=hold) is None
+    assert gate.refused[3] == {"moving": 4}
+    again = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=13.0, hold_s=hold)
+    assert again is not None and again.why == "re-approach"
+    gate.reset()
+    settled = _holding(frame, north_m=-0.1, north_m_s=0.5, age_s=0.0, now=100.0)
+    shot = gate.due(settled, [slot], {3: 0.0}, now_s=100.0, vehicle_s=20.0, hold_s=hold)
+    assert shot is not None and shot.why == "pose"
+    assert abs(shot.error.horizontal_m - 0.05) < 0.005  # where it will be at the shutter: 0.05 m on
 
 
 def test_camera_images_take_a_geotag_recorded_without_its_event_as_geotagged(tmp_path: Path) -> None:

@@ -114,7 +114,8 @@ def test_precise_capture_shoots_at_the_pose_on_px4(
         took = time.monotonic() - started
         assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:], px4.log()[-2000:])
     figures = judge_run(run_dir, box_survey)
-    rows = list(csv.DictReader((run_dir / "camera_images.csv").open(encoding="utf-8")))
+    with (run_dir / "camera_images.csv").open(encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
     db = sqlite3.connect(run_dir / "journal.sqlite")
     shots = {json.loads(d)["photo_id"]: json.loads(d)["why"] for (d,) in db.execute(
         "SELECT detail FROM events WHERE kind = 'shutter'")}  # fmt: skip
