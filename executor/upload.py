@@ -40,7 +40,7 @@ def _param(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-_INT_FRAME = {
+_INT_FRAME: dict[int, int] = {
     Frame.GLOBAL_RELATIVE_ALT: Frame.GLOBAL_RELATIVE_ALT_INT,
     Frame.GLOBAL_RELATIVE_ALT_INT: Frame.GLOBAL_RELATIVE_ALT_INT,
     Frame.GLOBAL: Frame.GLOBAL_INT,

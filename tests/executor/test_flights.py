@@ -163,6 +163,7 @@ def _distance_3d_m(survey: Survey, tag: Geotag) -> float:
     return math.hypot(horizontal, vertical)
 
 
+@pytest.mark.timeout(420)  # in drift and gusts at 1x: a vehicle's own pace
 def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m: float) -> None:
     """Issue 19: with --precise-capture the shutter fires when the vehicle is at the planned pose,
     not when PX4's hold ends wherever gusts have pushed it (PX4's way: 1.04 m median in 2 m drift and
@@ -174,11 +175,16 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight.
+    # In drift and gusts at 1x, as the benchmark and a vehicle fly: the gate predicts the pose at the
+    # shutter from the executor's wall-clock reaction, which fast time multiplies; at 2x on a loaded
+    # machine (load 6 on 2 cores) one shot landed 0.82 m off, 0.44 m from its prediction.
     # System 2, as PX4 SITL instance 1: a message addressed to system 1 never left MAVSDK there.
-    with simulator_for(survey, speed=2.0 if noise_m else 4.0, sysid=2, **realistic(noise_m, seed=4)) as sim:
+    with simulator_for(survey, speed=1.0 if noise_m else 4.0, sysid=2, **realistic(noise_m, seed=4)) as sim:
         done = subprocess.run(
-            fly_command(survey_file, sim, run_dir, "--precise-capture"), capture_output=True, text=True, timeout=170
+            fly_command(survey_file, sim, run_dir, "--precise-capture"),
+            capture_output=True,
+            text=True,
+            timeout=400,
         )
         assert done.returncode == 0, done.stderr[-2000:]
         tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
