@@ -163,6 +163,7 @@ def _distance_3d_m(survey: Survey, tag: Geotag) -> float:
     return math.hypot(horizontal, vertical)
 
 
+@pytest.mark.timeout(420)  # in drift and gusts at 1x: a vehicle's own pace
 def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m: float) -> None:
     """Issue 19: with --precise-capture the shutter fires when the vehicle is at the planned pose,
     not when PX4's hold ends wherever gusts have pushed it (PX4's way: 1.04 m median in 2 m drift and
@@ -174,11 +175,16 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
     survey = make_survey(levels=(6.0,), flight_time_s=400.0)
     survey_file = write_survey(tmp_path, survey)
     run_dir = tmp_path / "run"
-    # 2x: the executor's reaction (tens of ms of wall time) stays a fraction of a second of flight.
+    # In drift and gusts at 1x, as the benchmark and a vehicle fly: the gate predicts the pose at the
+    # shutter from the executor's wall-clock reaction, which fast time multiplies; at 2x on a loaded
+    # machine (load 6 on 2 cores) one shot landed 0.82 m off, 0.44 m from its prediction.
     # System 2, as PX4 SITL instance 1: a message addressed to system 1 never left MAVSDK there.
-    with simulator_for(survey, speed=2.0 if noise_m else 4.0, sysid=2, **realistic(noise_m, seed=4)) as sim:
+    with simulator_for(survey, speed=1.0 if noise_m else 4.0, sysid=2, **realistic(noise_m, seed=4)) as sim:
         done = subprocess.run(
-            fly_command(survey_file, sim, run_dir, "--precise-capture"), capture_output=True, text=True, timeout=170
+            fly_command(survey_file, sim, run_dir, "--precise-capture"),
+            capture_output=True,
+            text=True,
+            timeout=400,
         )
         assert done.returncode == 0, done.stderr[-2000:]
         tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
@@ -195,6 +201,44 @@ def test_precise_capture_photographs_at_the_planned_pose(tmp_path: Path, noise_m
     assert statistics.median(errors.values()) <= 0.5, errors
     assert all(errors[p] <= 0.8 for p, w in why.items() if w == "pose"), (errors, why)
     assert sum(w == "pose" for w in why.values()) > len(why) / 2, why
+
+
+@run_async
+async def test_photos_keep_their_amsl_height_when_px4s_home_moves_in_flight(
+    tmp_path: Path, noise_m: float
+) -> None:
+    """PX4 SITL: PX4's home altitude follows EKF2's height resets in flight (486.5-488.5 m within one
+    flight, 488.0 m set at the ground), and items relative to home follow it: photos were up to 2.2 m
+    off the plan in AMSL. With home aligned the waypoints fly AMSL, so after home moves by 2 m in
+    the air every photo is still within PX4's altitude acceptance (NAV_MC_ALT_RAD 0.8 m) of its
+    planned AMSL height, judged from the capture's own AMSL altitude (and, in ideal conditions, the
+    simulator's true altitude)."""
+    survey = make_survey(levels=(6.0,), flight_time_s=400.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, **realistic(noise_m)) as sim:
+
+        async def shift_home() -> None:
+            while len(truth_captures(sim)) < 1:  # noqa: ASYNC110 (the simulator's truth log, polled)
+                await asyncio.sleep(0.05)
+            await asyncio.to_thread(sim.control, {"fault": "home_shift", "by": 2.0})
+
+        shifter = asyncio.create_task(shift_home())
+        summary = await run_survey(
+            survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
+        )
+        await shifter
+        assert summary.complete
+        tags = assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
+        truth = sim.truth()
+    assert [r["by_m"] for r in truth if r["event"] == "home_shift"] == [2.0]
+    takeoff = survey.takeoff.altitude_amsl_m
+    planned = {it.id: takeoff + it.relative_altitude_m for m in survey.missions for it in m.photos}
+    off = {t.photo_id: round(t.altitude_amsl_m - planned[t.photo_id], 2) for t in tags}
+    assert all(abs(v) <= NAV_MC_ALT_RAD_M for v in off.values()), off
+    if noise_m == 0:
+        shots = [r for r in truth if r["event"] == "capture"]
+        assert all(abs(r["alt_amsl"] - min(planned.values())) <= NAV_MC_ALT_RAD_M for r in shots), shots
 
 
 def test_a_vehicle_left_in_mission_mode_is_no_proof_of_a_start_or_a_landing(tmp_path: Path, noise_m: float) -> None:

@@ -553,21 +553,36 @@ def test_the_gate_shoots_where_the_vehicle_will_be_when_the_shutter_fires() -> N
 
 
 def test_the_gate_waits_no_longer_than_its_limit_and_never_past_px4s_own_hold() -> None:
-    """Off the pose for the whole wait, the photo is taken when the wait runs out ("hold over"),
-    always before the wire's hold would make PX4 shoot by itself."""
+    """Off the pose for the whole wait, the photo is held at anew ("re-approach", a fresh upload:
+    the wire's hold never grows) ``reapproaches`` times, then taken where the vehicle is ("hold
+    over"); always before the wire's hold would make PX4 shoot by itself (2 s left for the pause)."""
     slot, frame = _slot_and_frame()
     tol = PoseTolerance()
     gate = CaptureGate(tol)
     off = _holding(frame, north_m=1.2, north_m_s=0.0, age_s=0.05, now=100.0)
     hold = {3: 1.0 + tol.expected_wait_s}  # a planned 1 s hold with the budgeted wait
-    assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=10.0, hold_s=hold) is None
-    assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=10.0 + tol.max_wait_s, hold_s=hold) is None
-    shot = gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0 + tol.max_wait_s, hold_s=hold)
-    assert shot is not None and shot.why == "hold over" and shot.refused == {"off": 2}
+    whys = []
+    for upload in range(tol.reapproaches + 1):
+        t0 = 100.0 * upload
+        assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=t0 + 10.0, hold_s=hold) is None
+        just_before = t0 + 10.0 + tol.max_wait_s
+        assert gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=just_before, hold_s=hold) is None
+        shot = gate.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=just_before + 1.0, hold_s=hold)
+        assert shot is not None and shot.refused == {"off": 2}
+        whys.append(shot.why)
+        gate.reset()  # the re-approach's upload
+    assert whys == ["re-approach"] * tol.reapproaches + ["hold over"]
+    low_battery = CaptureGate(tol)  # no time for another hold: the photo is taken as it is
+    assert low_battery.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
+    late = low_battery.due(
+        off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=13.0, hold_s=hold, may_reapproach=False
+    )
+    assert late is not None and late.why == "hold over"
     long_hold = CaptureGate(tol)
     assert long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s={3: 30.0}) is None
-    late = long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=tol.unattended_hold_s - 1.0, hold_s={3: 30.0})
-    assert late is not None and late.why == "hold over"
+    last_moment = tol.unattended_hold_s - 2.0
+    late = long_hold.due(off, [slot], {3: 0.0}, now_s=100.0, vehicle_s=last_moment, hold_s={3: 30.0})
+    assert late is not None and late.why == "re-approach"
 
 
 def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
@@ -583,19 +598,24 @@ def test_the_shutter_lag_is_learned_from_the_captures_time_boot_ms() -> None:
     assert abs(lag.seconds - (0.1 + lag.weight * 0.4)) < 1e-9
 
 
-def test_a_vehicle_pushed_about_by_a_long_gust_is_shot_moving_before_the_wait_runs_out() -> None:
-    """Late in the wait the speed allowed widens with the position tolerance: a vehicle swinging
-    through its pose at 1.2 m/s is refused early (its pose is no settled one) and taken after 11 s
-    (predicted along its velocity), not left to the end of the wait wherever it is then."""
+def test_a_vehicle_pushed_about_by_a_long_gust_is_held_at_its_pose_anew_not_shot_moving() -> None:
+    """A vehicle swinging through its pose at 1.1 m/s is refused for the whole wait, however long
+    (a shot predicted along that velocity landed 0.42 m from its prediction late in a gust in the
+    benchmark), and re-approached when the wait runs out; slowed to 0.5 m/s at the pose it is taken."""
     slot, frame = _slot_and_frame()
-    swinging = _holding(frame, north_m=-0.1, north_m_s=1.2, age_s=0.0, now=100.0)
+    swinging = _holding(frame, north_m=-0.1, north_m_s=1.1, age_s=0.0, now=100.0)
     gate = CaptureGate(PoseTolerance(shutter_lag_s=0.1))
     hold = {3: 1.0 + gate.tolerance.expected_wait_s}
-    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None
-    assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=5.0, hold_s=hold) is None
-    shot = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=11.0, hold_s=hold)
-    assert shot is not None and shot.why == "pose" and shot.refused == {"moving": 2}
-    assert abs(shot.error.horizontal_m - 0.02) < 0.01  # where it will be at the shutter: 0.12 m on
+    for t in (0.0, 5.0, 11.0, 12.5):
+        assert gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=t, hold_s=hold) is None
+    assert gate.refused[3] == {"moving": 4}
+    again = gate.due(swinging, [slot], {3: 0.0}, now_s=100.0, vehicle_s=13.0, hold_s=hold)
+    assert again is not None and again.why == "re-approach"
+    gate.reset()
+    settled = _holding(frame, north_m=-0.1, north_m_s=0.5, age_s=0.0, now=100.0)
+    shot = gate.due(settled, [slot], {3: 0.0}, now_s=100.0, vehicle_s=20.0, hold_s=hold)
+    assert shot is not None and shot.why == "pose"
+    assert abs(shot.error.horizontal_m - 0.05) < 0.005  # where it will be at the shutter: 0.05 m on
 
 
 def test_camera_images_take_a_geotag_recorded_without_its_event_as_geotagged(tmp_path: Path) -> None:
