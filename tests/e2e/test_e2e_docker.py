@@ -39,7 +39,9 @@ from planning.scene import load_scene
 pytestmark = pytest.mark.docker
 
 SURVEY_FILE = "box.json"
-PX4_INSTANCE = 5  # PX4 SITL -i 5: API link on UDP 14545, clear of the instances tests/px4 uses
+# PX4 SITL -i N, API link on UDP 14540 + N: 5 unless ARCHCAPTURE_PX4_INSTANCE says otherwise (the
+# variable tests/px4 reads too), clear of instance 1, the default of tests/px4.
+PX4_INSTANCE = int(os.environ.get("ARCHCAPTURE_PX4_INSTANCE", "5"))
 BUILD_TIMEOUT_S = 3600  # the first "make images" on the vfs storage driver takes tens of minutes
 
 
@@ -130,7 +132,9 @@ def _project(tmp_path: Path, profile: str, survey_json: Path, home: tuple[float,
 
 
 async def _operate(port: int, password: str, deadline_s: float) -> list[str]:
-    """The operator over MQTT: ``start`` once the daemon is idle, ``continue`` after each swap."""
+    """The operator over MQTT: ``start`` once the daemon is idle, ``continue`` after each swap.
+
+    Returns the event kinds seen, up to ``survey_done`` or ``error``, or up to a refused command."""
     events: list[str] = []
     async with aiomqtt.Client("127.0.0.1", port, username="archcapture", password=password) as client:
         await client.subscribe("archcapture/v1/drone1/#")
@@ -143,6 +147,11 @@ async def _operate(port: int, password: str, deadline_s: float) -> list[str]:
                     start = {"command": "start", "survey": SURVEY_FILE, "id": "1"}
                     await client.publish("archcapture/v1/drone1/cmd", json.dumps(start), qos=1)
                     started = True
+                elif leaf == "cmd/reply" and not body["accepted"]:
+                    # A refused command (say a survey the daemon cannot find in its inbox) ends the run
+                    # now rather than at the deadline.
+                    events.append(f"refused {body.get('command')}: {body.get('error')}")
+                    return events
                 elif leaf == "event":
                     events.append(body["kind"])
                     if body["kind"] == "battery_swap":
