@@ -15,6 +15,7 @@ ENV DEBIAN_FRONTEND=noninteractive PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CH
 RUN apt-get update \
     && apt-get install -y --no-install-recommends ca-certificates python3 python3-venv python3-dev build-essential \
     && update-ca-certificates \
+    && apt-get clean \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /opt/archcapture
 COPY pyproject.toml README.md ./
@@ -28,11 +29,16 @@ COPY dataset/ dataset/
 COPY reconstruction/ reconstruction/
 COPY district/ district/
 COPY examples/ examples/
-# A plain (not editable) install into /opt/venv; the dependencies' own test suites and byte code
-# are dropped (nothing imports them).
+# A plain (not editable) install into /opt/venv. Dropped from it, as nothing at run time uses them:
+# the dependencies' own test suites and byte code; pip, setuptools and wheel (the image installs
+# nothing at run time, and nothing it runs imports setuptools or pkg_resources); Ray's Java
+# worker jars (34 MB: Ray runs Java workers only with a java command, and the image has none).
 RUN python3 -m venv /opt/venv \
     && python -m pip install . \
     && find /opt/venv -depth -type d \( -name tests -o -name __pycache__ \) -path '*/site-packages/*' -exec rm -rf {} + \
+    && rm -rf /opt/venv/lib/python3*/site-packages/ray/jars \
+    && python -m pip uninstall --yes --quiet wheel setuptools pip \
+    && rm -f /opt/venv/bin/Activate.ps1 \
     && archcapture --version
 
 FROM ${BASE_IMAGE}
@@ -50,7 +56,8 @@ ENV DEBIAN_FRONTEND=noninteractive \
 RUN apt-get update \
     && apt-get install -y --no-install-recommends ca-certificates python3 libimage-exiftool-perl \
        libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgomp1 \
-    && rm -rf /var/lib/apt/lists/* \
+    && apt-get clean \
+    && rm -rf /var/lib/apt/lists/* /var/cache/apt/*.bin \
     && useradd --create-home --uid 1000 --user-group archcapture \
     && mkdir -p /data/surveys /data/runs \
     && chown -R archcapture:archcapture /data

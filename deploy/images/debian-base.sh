@@ -7,11 +7,16 @@
 #
 # The machine's apt sources and its extra CA certificates (/usr/local/share/ca-certificates) are
 # copied in: behind a TLS-inspecting proxy, pip and apt inside the containers fail certificate
-# verification without them. Needs root (debootstrap), ~2.5 min and ~210 MB.
+# verification without them. Like Debian's own "slim" images, dpkg leaves out documentation,
+# manual pages and translations (copyright files stay), in the base and in every package a
+# Dockerfile installs on it, and apt keeps no package it downloaded. Needs root (debootstrap),
+# ~2.5 min and ~210 MB. An image made by an older recipe (its org.archcapture.base label) is rebuilt.
 set -eu
 image="${1:-local/debian:bookworm}"
 suite=bookworm
-if docker image inspect "$image" >/dev/null 2>&1; then
+recipe=2  # raise when the root filesystem made below changes
+made_by=$(docker image inspect -f '{{index .Config.Labels "org.archcapture.base"}}' "$image" 2>/dev/null || true)
+if [ "$made_by" = "$recipe" ]; then
     echo "debian-base: $image already present"
     exit 0
 fi
@@ -39,7 +44,18 @@ if [ -d /usr/local/share/ca-certificates ]; then
     mkdir -p "$rootfs/usr/local/share/ca-certificates"
     cp -a /usr/local/share/ca-certificates/. "$rootfs/usr/local/share/ca-certificates/"
 fi
-rm -rf "$rootfs/var/cache/apt/archives/"*.deb "$rootfs/var/lib/apt/lists/"*
+# Debian's slim variant: dpkg skips these paths in every package installed from now on, and what
+# debootstrap put there goes; apt deletes the packages it downloaded once they are installed.
+[ -n "$rootfs" ] && [ "$rootfs" != / ] || { echo "debian-base: no root filesystem folder" >&2; exit 1; }
+cp "$(dirname "$0")/dpkg-slim.cfg" "$rootfs/etc/dpkg/dpkg.cfg.d/archcapture-slim"
+cp "$(dirname "$0")/apt-clean.conf" "$rootfs/etc/apt/apt.conf.d/archcapture-clean"
+find "$rootfs/usr/share/doc" -mindepth 1 ! -type d ! -name copyright -delete
+find "$rootfs/usr/share/doc" -mindepth 1 -type d -empty -delete
+for d in man groff info lintian linda locale; do
+    if [ -d "${rootfs:?}/usr/share/$d" ]; then find "$rootfs/usr/share/$d" -mindepth 1 -delete; fi
+done
+rm -rf "$rootfs/var/cache/apt/archives/"*.deb "$rootfs/var/cache/apt/"*.bin "$rootfs/var/lib/apt/lists/"*
 release
-tar -C "$rootfs" --one-file-system -c . | docker import - "$image" >/dev/null
+tar -C "$rootfs" --one-file-system -c . \
+    | docker import -c "LABEL org.archcapture.base=$recipe" - "$image" >/dev/null
 echo "debian-base: imported $image"

@@ -18,7 +18,7 @@ FROM ${BASE_IMAGE}
 ENV DEBIAN_FRONTEND=noninteractive
 RUN apt-get update \
     && apt-get install -y --no-install-recommends libstdc++6 procps \
-    && rm -rf /var/lib/apt/lists/* \
+    && apt-get clean && rm -rf /var/lib/apt/lists/* \
     && useradd --create-home --uid 1000 --user-group px4
 COPY bin/ /px4/build/px4_sitl_default/bin/
 COPY etc/ /px4/build/px4_sitl_default/etc/

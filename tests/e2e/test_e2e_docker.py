@@ -30,6 +30,7 @@ from pathlib import Path
 
 import aiomqtt
 import pytest
+import yaml
 from e2e_helpers import REPO, dotenv, free_port
 
 from missions.export import write_outputs
@@ -173,7 +174,9 @@ def _geo_txt_photos(runs: Path) -> tuple[list[str], list[str]]:
 
 
 @pytest.fixture(scope="module")
-def box_survey(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str], tuple[float, float, float]]:
+def box_survey(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[Path, list[str], tuple[float, float, float]]:
     """A planned survey of examples/sites/synthetic-box: its survey.json, photo ids and take-off."""
     out = tmp_path_factory.mktemp("plan")
     survey = plan_survey(load_scene(str(REPO / "examples" / "sites" / "synthetic-box" / "site.yaml")))
@@ -210,7 +213,11 @@ def _fly(stack: Stack, survey_json: Path, photo_ids: list[str], deadline_s: floa
     containers: list[str] = []
     try:
         up = stack.compose("up", "-d", "--no-build", "--wait", "--wait-timeout", "300", timeout_s=420)
-        assert up.returncode == 0, (up.stdout[-2000:], up.stderr[-2000:], stack.compose("logs").stdout[-4000:])
+        assert up.returncode == 0, (
+            up.stdout[-2000:],
+            up.stderr[-2000:],
+            stack.compose("logs").stdout[-4000:],
+        )
         figures["up_s"] = time.monotonic() - started
         containers = _full_ids(stack.containers())
         assert len(containers) == 3, "mosquitto, executor and the vehicle"
@@ -257,12 +264,13 @@ def test_px4_profile_flies_the_box_survey_started_over_mqtt(
     images: float, box_survey: tuple[Path, list[str], tuple[float, float, float]], tmp_path: Path
 ) -> None:
     if _px4_build() is None:
-        pytest.skip("no PX4 SITL build: set ARCHCAPTURE_PX4_SITL to a build/px4_sitl_default folder (docs/px4.md)")
+        pytest.skip(
+            "no PX4 SITL build: set ARCHCAPTURE_PX4_SITL to a build/px4_sitl_default folder (docs/px4.md)"
+        )
     survey_json, photo_ids, home = box_survey
     stack = _project(tmp_path, "px4", survey_json, home)
     figures = _fly(stack, survey_json, photo_ids, deadline_s=1500)
     print(f"\nmake images {images:.0f} s; px4 profile: {figures}")
-
 
 
 IMAGE = "archcapture:latest"  # docker-compose.yml's executor image, built by "make images"
@@ -278,11 +286,20 @@ def _in_image(out: Path, *args: str, timeout_s: float) -> subprocess.CompletedPr
 def test_reconstruct_in_the_image_gives_one_model(images: float, tmp_path: Path) -> None:
     """Issue 21: ``plan`` then ``reconstruct`` (realistic, the default) of the box inside the image,
     as its unprivileged user with no network: exit 0, every planned photo rendered, one model. The
-    image's headless EGL (Mesa llvmpipe) is what renders; a missing GL library fails here."""
+    image's headless EGL (Mesa llvmpipe) is what renders; a missing GL library fails here.
+
+    The box is planned for reconstruction (``plan: {for_reconstruction: true}``, opt-in, README
+    "Planning"): the default coverage plan is predicted to fall into several SfM models, and did
+    (49 photos, models of 33 and 16, in this image on 2026-12-24)."""
     out = tmp_path / "out"
-    out.mkdir()
-    os.chown(out, 1000, 1000)  # the image's user
-    site = "/opt/archcapture/examples/sites/synthetic-box/site.yaml"
+    shutil.copytree(REPO / "examples" / "sites" / "synthetic-box", out / "site")
+    site_yaml = out / "site" / "site.yaml"
+    config = yaml.safe_load(site_yaml.read_text(encoding="utf-8"))
+    config["plan"] = {**config.get("plan", {}), "for_reconstruction": True}
+    site_yaml.write_text(yaml.safe_dump(config, sort_keys=False), encoding="utf-8")
+    for folder in (out, out / "site"):
+        os.chown(folder, 1000, 1000)  # the image's user
+    site = "/data/out/site/site.yaml"
     plan = _in_image(out, "plan", site, "-o", "/data/out/plan", "--no-progress", timeout_s=900)
     assert plan.returncode == 0, plan.stderr[-3000:]
     missions = json.loads((out / "plan" / "survey.json").read_text(encoding="utf-8"))["missions"]
