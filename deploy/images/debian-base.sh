@@ -14,7 +14,7 @@
 set -eu
 image="${1:-local/debian:bookworm}"
 suite=bookworm
-recipe=2  # raise when the root filesystem made below changes
+recipe=3  # raise when the root filesystem made below changes (3: its top folder is 0755)
 made_by=$(docker image inspect -f '{{index .Config.Labels "org.archcapture.base"}}' "$image" 2>/dev/null || true)
 if [ "$made_by" = "$recipe" ]; then
     echo "debian-base: $image already present"
@@ -55,6 +55,9 @@ for d in man groff info lintian linda locale; do
     if [ -d "${rootfs:?}/usr/share/$d" ]; then find "$rootfs/usr/share/$d" -mindepth 1 -delete; fi
 done
 rm -rf "$rootfs/var/cache/apt/archives/"*.deb "$rootfs/var/cache/apt/"*.bin "$rootfs/var/lib/apt/lists/"*
+# The image's / is the tar's "./", mktemp's 0700 folder: overlay2 did not apply that entry here,
+# but vfs does, and then no unprivileged container user (archcapture, mosquitto) can run anything.
+chmod 0755 "$rootfs"
 release
 tar -C "$rootfs" --one-file-system -c . \
     | docker import -c "LABEL org.archcapture.base=$recipe" - "$image" >/dev/null
