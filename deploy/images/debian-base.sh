@@ -25,7 +25,7 @@ command -v debootstrap >/dev/null 2>&1 || {
 }
 # The archive this machine's apt already uses (deb822 .sources or a one-line sources.list).
 mirror=$(cat /etc/apt/sources.list.d/*.sources 2>/dev/null | awk '/^URIs:/ {print $2; exit}')
-[ -n "$mirror" ] || mirror=$(awk '/^deb / {print $2; exit}' /etc/apt/sources.list 2>/dev/null)
+[ -n "$mirror" ] || mirror=$(awk '/^deb / {sub(/\[[^]]*\] */, ""); print $2; exit}' /etc/apt/sources.list 2>/dev/null)
 [ -n "$mirror" ] || mirror=http://deb.debian.org/debian
 rootfs=$(mktemp -d /tmp/archcapture-rootfs.XXXXXX)
 # debootstrap mounts /proc (and /sys) in the root filesystem while it runs: never delete or pack

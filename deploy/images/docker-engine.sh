@@ -19,7 +19,9 @@ fi
 
 compose_v2() { docker compose version --short 2>/dev/null | grep -q '^v\?2'; }
 if ! compose_v2; then
+    # The archive this machine's apt already uses (deb822 .sources or a one-line sources.list).
     mirror=$(cat /etc/apt/sources.list.d/*.sources 2>/dev/null | awk '/^URIs:/ {print $2; exit}')
+    [ -n "$mirror" ] || mirror=$(awk '/^deb / {sub(/\[[^]]*\] */, ""); print $2; exit}' /etc/apt/sources.list 2>/dev/null)
     [ -n "$mirror" ] || mirror=http://deb.debian.org/debian
     aptdir=$(mktemp -d /tmp/archcapture-apt.XXXXXX)
     mkdir -p "$aptdir/lists/partial" "$aptdir/archives/partial" "$aptdir/debs"
