@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 
 from executor.flight_captures import CaptureSteps
@@ -38,11 +39,17 @@ from executor.flight_resume import ResumeSteps
 from executor.flight_state import _AIRBORNE, RECOVER_WAIT_S, FlightOptions, Inputs, Phase, select_phase
 from executor.flight_upload import UploadSteps
 from executor.flight_watch import WatchSteps
-from executor.link import PxMode
+from executor.link import PxMode, Snapshot
 from missions.errors import FlightError
 from missions.mavlink_items import RawItem
 
-__all__ = ["FlightOptions", "FlightRunner", "Inputs", "Phase", "select_phase"]
+__all__ = ["FlightOptions", "FlightRunner", "Inputs", "Phase", "VehicleSilentError", "select_phase"]
+
+SILENT_MARGIN_S = 60.0  # on top of the battery's endurance: about what a failsafe landing takes
+
+
+class VehicleSilentError(FlightError):
+    """A vehicle last seen flying said nothing for longer than its battery keeps it up."""
 
 log = logging.getLogger("executor.flight")
 
@@ -79,6 +86,8 @@ class FlightRunner(UploadSteps, WatchSteps, CaptureSteps, ResumeSteps, HandOverS
             try:
                 await self._step()
                 self._unexpected = 0
+            except VehicleSilentError:
+                raise  # nothing sent reaches it: no way home to fly
             except FlightError as exc:
                 if not self._in_the_air():
                     raise
@@ -180,6 +189,7 @@ class FlightRunner(UploadSteps, WatchSteps, CaptureSteps, ResumeSteps, HandOverS
             self._was_in_air = snap.in_air
         elif self._was_in_air:
             self._lost_in_air = True
+            self._check_silence(snap)
         self._note_mission_id(snap)
         await self._account_for_gaps()
         if self.phase in _AIRBORNE or self.phase is Phase.STARTING:
@@ -198,6 +208,37 @@ class FlightRunner(UploadSteps, WatchSteps, CaptureSteps, ResumeSteps, HandOverS
             await self._tick_returning()
             await self._check_return_stall()
         self._maybe_progress()
+
+    def _check_silence(self, snap: Snapshot) -> None:
+        """End the flight when a vehicle last seen flying has been silent for longer than its battery
+        keeps it up: whatever happened (the autopilot's failsafe landing, a crash, a dead radio), it
+        is down by now, nothing sent reaches it, and waiting on would leave the operator watching a
+        console that says "waiting for touchdown" for ever (seen on PX4 SITL whose sensors died
+        mid-flight: 14 minutes)."""
+        silent = time.monotonic() - snap.heartbeat_t
+        limit = self._silent_limit_s(snap)
+        if snap.heartbeat_t <= 0 or silent < limit:
+            return
+        where = f"{snap.latitude_deg:.6f}, {snap.longitude_deg:.6f}" if snap.has_position else "an unknown position"
+        self.journal.record_event(
+            "vehicle_silent", {"silent_s": round(silent, 1), "limit_s": round(limit, 1), "mode": snap.mode.value}
+        )
+        message = (
+            f"flight {self.number}: no word from the vehicle for {silent:.0f} s in the air, longer than its "
+            f"battery keeps it flying ({limit:.0f} s): it is down on its own (a failsafe landing, a crash or a "
+            f"dead radio); last seen at {where} in {snap.mode.value}. Find it before flying again; "
+            "--resume flies the photos not taken"
+        )
+        self.hub.event("vehicle_silent", message)
+        raise VehicleSilentError(message)
+
+    def _silent_limit_s(self, snap: Snapshot) -> float:
+        """How long a silent vehicle may still be flying: its charge at the last word times the
+        battery's flight time, plus a failsafe landing's minute (``FlightOptions.silent_limit_s``)."""
+        if self.options.silent_limit_s is not None:
+            return self.options.silent_limit_s
+        charge = snap.battery_remaining if math.isfinite(snap.battery_remaining) else 1.0
+        return max(charge, 0.0) * self.survey.drone.flight_time_s + SILENT_MARGIN_S
 
     def _planned_hold(self, item: RawItem) -> float:
         """The hold the flight planned for a photo waypoint (the wire carries the unattended one)."""

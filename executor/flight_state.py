@@ -149,6 +149,9 @@ class FlightOptions:
     pose: PoseTolerance = PoseTolerance()
     # Home altitude set to the plan's take-off AMSL when they disagree by at most this (executor.altitude).
     max_home_offset_m: float = 5.0
+    # No word from a vehicle last seen flying for this long: it has come down on its own, and the
+    # flight ends with a clear line (None: its battery's remaining endurance plus a minute).
+    silent_limit_s: float | None = None
 
 
 @dataclass

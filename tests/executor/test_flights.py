@@ -607,6 +607,47 @@ async def test_link_loss_10s_mid_flight(tmp_path: Path) -> None:
 
 
 @run_async
+async def test_a_vehicle_silent_for_longer_than_its_battery_ends_the_flight_with_one_line(tmp_path: Path) -> None:
+    """The link dies in the air for good (on PX4 SITL its sensors stopped and its log with them):
+    once the vehicle has been silent for longer than its battery could keep it up, the flight ends
+    with a FlightError that says so and where it was last seen, in the journal too, instead of
+    "waiting for touchdown" for ever. The limit is set short here; by default it is the charge at
+    the last word times the battery's flight time, plus a minute."""
+    survey = make_survey(levels=(6.0,), per_side=3, flight_time_s=600.0)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    limit_s = 8.0
+    with simulator_for(survey, speed=5.0) as sim:
+
+        async def cut_link() -> float:
+            while len(truth_captures(sim)) < 2:
+                await asyncio.sleep(0.1)
+            await asyncio.to_thread(sim.control, {"fault": "link_drop", "seconds": 3600})
+            return time.monotonic()
+
+        cutter = asyncio.create_task(cut_link())
+        with pytest.raises(FlightError, match="no word from the vehicle for") as raised:
+            await asyncio.wait_for(
+                run_survey(
+                    survey_file,
+                    sim.connection_url,
+                    run_dir,
+                    auto_continue=True,
+                    console=False,
+                    options=FlightOptions(silent_limit_s=limit_s),
+                ),
+                timeout=120.0,
+            )
+        ended = time.monotonic() - await cutter
+    assert "last seen at 4" in raised.value.message and "--resume" in raised.value.message
+    # not before the limit (counted from the last 1 Hz heartbeat, up to 1 s before the cut), nor long after
+    assert limit_s - 1.0 <= ended < limit_s + 10.0
+    with Journal.open(run_dir) as journal:
+        [silent] = [d for _, _, d in journal.events("vehicle_silent") if "silent_s" in d]
+        assert silent["silent_s"] >= limit_s
+
+
+@run_async
 async def test_link_lost_during_an_upload_is_waited_out_and_the_upload_done_again(tmp_path: Path) -> None:
     """The link goes down the moment the mission upload starts (mid-transfer): the executor waits,
     uploads again, verifies it, and flies; nothing is flown from a half-uploaded mission."""
