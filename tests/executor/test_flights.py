@@ -498,7 +498,10 @@ def test_kill9_then_the_vehicle_lands_unattended_and_resume_recovers_its_capture
         with Journal.open(run_dir) as journal:
             resumed = [d for _, _, d in journal.events("resume")]
             asked = {i for _, _, d in journal.events("captures_requested") for i in d["indices"]}
-            tagged = {d.get("index") for _, _, d in journal.events("geotag") if "photo_id" in d}
+        # every index asked for ends tied to a photo in the run's camera accounting (the kill lands as
+        # the second capture arrives: its geotag may be written and its journal event not)
+        with (run_dir / "camera_images.csv").open(newline="") as f:
+            tagged = {int(r["image_index"]) for r in csv.DictReader(f) if r["status"] == "geotag"}
         assert resumed and resumed[0]["vehicle"] == "on the ground", resumed
         assert len(asked) >= 4 and asked <= tagged, (asked, tagged)
 
