@@ -80,6 +80,14 @@ def truth_captures(sim: RunningSimulator) -> list[dict[str, Any]]:
     return [r for r in sim.truth() if r["event"] == "capture"]
 
 
+async def fault_after_captures(sim: RunningSimulator, captures: int, fault: dict[str, Any]) -> float:
+    """Inject ``fault`` once the simulator has taken ``captures`` photos; the time it was sent."""
+    while len(truth_captures(sim)) < captures:  # noqa: ASYNC110 (the simulator's truth log, polled)
+        await asyncio.sleep(0.05)
+    await asyncio.to_thread(sim.control, fault)
+    return time.monotonic()
+
+
 def assert_one_good_geotag_per_photo(
     survey: Survey, run_dir: Path, sim: RunningSimulator, noise_m: float = 0.0
 ) -> list[Geotag]:
@@ -218,12 +226,7 @@ async def test_photos_keep_their_amsl_height_when_px4s_home_moves_in_flight(
     run_dir = tmp_path / "run"
     with simulator_for(survey, **realistic(noise_m)) as sim:
 
-        async def shift_home() -> None:
-            while len(truth_captures(sim)) < 1:  # noqa: ASYNC110 (the simulator's truth log, polled)
-                await asyncio.sleep(0.05)
-            await asyncio.to_thread(sim.control, {"fault": "home_shift", "by": 2.0})
-
-        shifter = asyncio.create_task(shift_home())
+        shifter = asyncio.create_task(fault_after_captures(sim, 1, {"fault": "home_shift", "by": 2.0}))
         summary = await run_survey(
             survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
         )
@@ -589,12 +592,7 @@ async def test_link_loss_10s_mid_flight(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     with simulator_for(survey, speed=5.0) as sim:
 
-        async def cut_link() -> None:
-            while len(truth_captures(sim)) < 2:
-                await asyncio.sleep(0.1)
-            await asyncio.to_thread(sim.control, {"fault": "link_drop", "seconds": 10})
-
-        cutter = asyncio.create_task(cut_link())
+        cutter = asyncio.create_task(fault_after_captures(sim, 2, {"fault": "link_drop", "seconds": 10}))
         summary = await run_survey(
             survey_file, sim.connection_url, run_dir, auto_continue=True, console=False
         )
@@ -622,13 +620,7 @@ async def test_a_vehicle_silent_for_longer_than_its_battery_ends_the_flight_with
     limit_s = 8.0
     with simulator_for(survey, speed=5.0) as sim:
 
-        async def cut_link() -> float:
-            while len(truth_captures(sim)) < 2:
-                await asyncio.sleep(0.1)
-            await asyncio.to_thread(sim.control, {"fault": "link_drop", "seconds": 3600})
-            return time.monotonic()
-
-        cutter = asyncio.create_task(cut_link())
+        cutter = asyncio.create_task(fault_after_captures(sim, 2, {"fault": "link_drop", "seconds": 3600}))
         with pytest.raises(FlightError, match="no word from the vehicle for") as raised:
             await asyncio.wait_for(
                 run_survey(
