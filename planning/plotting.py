@@ -18,10 +18,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.collections import LineCollection
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.patches import PathPatch
+from matplotlib.path import Path as MplPath
 from shapely.geometry.base import BaseGeometry
+from shapely.geometry.polygon import orient
 
 from missions.model import ItemKind, Mission, MissionKind, Survey
 from planning.geometry import as_polygons
@@ -49,12 +52,38 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def _fill(ax: Axes, geom: BaseGeometry, **kw: Any) -> None:
+    """Fill every polygon of ``geom`` as one patch, holes left open.
+
+    One compound path per geometry, not one ``ax.fill`` per ring: a crowded site's obstacle map
+    has hundreds of rings, and each ``fill`` re-measured the data limits (2 of the 5 s of drawing
+    on the Lasipalatsi site). Rings are oriented so the non-zero rule leaves the holes empty.
+    """
+    rings = []
     for poly in as_polygons(geom):
-        x, y = poly.exterior.xy
-        ax.fill(x, y, **kw)
-        for hole in poly.interiors:
-            hx, hy = hole.xy
-            ax.fill(hx, hy, color="white")
+        poly = orient(poly, 1.0)
+        rings.append(MplPath(np.asarray(poly.exterior.coords)[:, :2], closed=True))
+        rings += [MplPath(np.asarray(hole.coords)[:, :2], closed=True) for hole in poly.interiors]
+    if rings:
+        # add_artist, not add_patch: add_patch walks every vertex as a Bezier curve for the data
+        # limits (1.3 s on a crowded site); the geometry's bounds give the same limits at once.
+        ax.add_artist(PathPatch(MplPath.make_compound_path(*rings), linewidth=0, **kw))
+        minx, miny, maxx, maxy = geom.bounds
+        ax.update_datalim([(minx, miny), (maxx, maxy)])
+        ax.autoscale_view()
+
+
+def _fill_rings(ax: Axes, rings: Sequence[Sequence[Sequence[float]]], **kw: Any) -> None:
+    """Fill outer rings given as point lists (a mission's own polygons) as one collection.
+
+    One ``ax.fill`` per ring re-measured the data limits each time (0.4 s for a crowded site's
+    284 obstacle rings); the limits are taken once from all the points.
+    """
+    polys = [np.asarray(ring, dtype=float)[:, :2] for ring in rings if len(ring) >= 3]
+    if not polys:
+        return
+    ax.add_collection(PolyCollection(polys, linewidths=0, **kw), autolim=False)
+    ax.update_datalim(np.vstack(polys))
+    ax.autoscale_view()
 
 
 def _loop(ax: Axes, pts: np.ndarray, closed: bool = True, **kw: Any) -> None:
@@ -169,10 +198,8 @@ def plot_mission(
     else:
         if outline is not None:
             _roofs(ax, outline, roofs)
-        for poly in mission.building:
-            ax.fill(*np.array(poly.exterior + poly.exterior[:1]).T, color="#bbbbbb")
-        for poly in mission.obstacles:
-            ax.fill(*np.array(poly.exterior + poly.exterior[:1]).T, color="#8c564b")
+        _fill_rings(ax, [poly.exterior for poly in mission.building], color="#bbbbbb")
+        _fill_rings(ax, [poly.exterior for poly in mission.obstacles], color="#8c564b")
     _loop(
         ax,
         np.array(mission.safe_path),
@@ -219,8 +246,7 @@ def plot_overview(path: Path, survey: Survey, footprint: BaseGeometry) -> Path:
     for m in survey.missions:
         colour = cmap(0.0 if math.isclose(hi, lo) else (m.altitude_m - lo) / (hi - lo) * 0.9)
         _loop(ax, np.array(m.safe_path), closed=m.kind is MissionKind.WALL, color=colour, lw=0.9)
-        for poly in m.obstacles:
-            ax.fill(*np.array(poly.exterior + poly.exterior[:1]).T, color="#8c564b", alpha=0.3)
+        _fill_rings(ax, [poly.exterior for poly in m.obstacles], color="#8c564b", alpha=0.3)
     ax.scatter(
         [survey.takeoff.x_m], [survey.takeoff.y_m], marker="^", color="tab:green", s=70, label="take-off"
     )
