@@ -88,6 +88,7 @@ def plan_building(tile: Tile, building_id: str, order: WorkOrder) -> BuildingRes
             report_mode=order.report_mode,
             evaluate=order.evaluate,
             on_planned=order.on_planned,
+            workers=1,  # a district task holds one CPU; its buildings are the parallel work
         )
         survey = done.survey
         seconds = time.perf_counter() - t0

@@ -120,18 +120,20 @@ def plan_scene(
     progress: Progress | None = None,
     on_planned: Callable[[Planned], None] | None = None,
     t0: float | None = None,
+    workers: int | None = None,
 ) -> PlanOutcome:
     """Plan ``scene`` and write every output into ``out``: what ``archcapture plan`` does after reading.
 
     The district planner calls this for each building, so a building planned in a district and
-    the same building planned alone run the same code.
+    the same building planned alone run the same code. ``workers``: processes for the layers
+    (``planning.pipeline.plan_details``; a district task passes 1, its one CPU).
     """
     from missions.export.outputs import write_outputs
     from planning.pipeline import plan_details
 
     progress = progress if progress is not None else Progress(enabled=False, terminal=False)
     t0 = time.perf_counter() if t0 is None else t0
-    details = plan_details(scene, progress=progress.enabled and progress.terminal)
+    details = plan_details(scene, progress=progress.enabled and progress.terminal, workers=workers)
     survey = details.survey
     progress.done("planning", time.perf_counter() - t0, f"{len(survey.missions)} missions")
     out.mkdir(parents=True, exist_ok=True)

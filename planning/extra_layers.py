@@ -169,17 +169,26 @@ def over_roof(
     return out, notes
 
 
-def bridges(
-    scene: Scene, bands: list[tuple[float, float]], takeoff: FloatArray, notes: list[str]
-) -> list[tuple[float, int, MissionResult, WallPlan]]:
-    """The bridge layers (``planning.altitudes.bridge_layer``): an oblique ring over every band's
-    roof edge, so the roof photos and the wall photos join in one model."""
-    out: list[tuple[float, int, MissionResult, WallPlan]] = []
+def bridge_jobs(scene: Scene, bands: list[tuple[float, float]]) -> list[tuple[tuple[float, float], Layer]]:
+    """The bridge layers (``planning.altitudes.bridge_layer``) to plan, each with its band: an
+    oblique ring over every band's roof edge, so the roof photos and the wall photos join in one
+    model. Planned by the caller beside the wall layers (they are independent of them)."""
+    out = []
     for band in bands:
         layer = bridge_layer(scene, *band)
-        if layer is None:
-            continue
-        got, layer_notes, _ = plan_layer(scene, 0, layer, takeoff)
+        if layer is not None:
+            out.append((band, layer))
+    return out
+
+
+def bridges(
+    jobs: list[tuple[tuple[float, float], Layer]],
+    planned: list[tuple[list[tuple[MissionResult, WallPlan]], list[str], float]],
+    notes: list[str],
+) -> list[tuple[float, int, MissionResult, WallPlan]]:
+    """The bridge layers' missions, from ``planned`` (``plan_layer``'s result for each job)."""
+    out: list[tuple[float, int, MissionResult, WallPlan]] = []
+    for (band, layer), (got, layer_notes, _) in zip(jobs, planned, strict=True):
         out += [(layer.altitude_m, i, res, wp) for i, (res, wp) in enumerate(got)]
         notes += [n for n in layer_notes if n not in notes]
         notes.append(

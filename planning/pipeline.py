@@ -17,10 +17,11 @@ from tqdm import tqdm
 
 from missions.errors import PlanningError
 from missions.model import MissionKind, Survey
-from planning.altitudes import band_layers, height_bands, terrain_layers
-from planning.extra_layers import bridges, climb, over_roof
+from planning.altitudes import Layer, band_layers, height_bands, terrain_layers
+from planning.extra_layers import bridge_jobs, bridges, climb, over_roof
 from planning.geometry import FloatArray
 from planning.layer_context import WallPlan
+from planning.parallel import fork_map
 from planning.roof_missions import roof_missions
 from planning.scene import Scene
 from planning.survey_builder import MissionResult, build_survey
@@ -61,8 +62,13 @@ def _suffix(i: int) -> str:
     return chr(97 + i) if i < 26 else _suffix(i // 26 - 1) + chr(97 + i % 26)
 
 
-def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
-    """The survey with the per-mission internals."""
+def plan_details(scene: Scene, *, progress: bool = False, workers: int | None = None) -> PlanDetails:
+    """The survey with the per-mission internals.
+
+    ``workers``: processes for the independent layers (each band's layers and the bridge layers);
+    None: as many as this process has CPUs, 1: all in this process (a district task's one CPU).
+    The survey is the same either way.
+    """
     plan = scene.plan
     if plan.distance_m <= plan.min_clearance_m:
         raise PlanningError(
@@ -88,11 +94,22 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
         disable=not progress,
         file=sys.stderr,
     )
+    bridging = bridge_jobs(scene, bands) if plan.roof and plan.for_reconstruction else []
+    # the band layers and the bridge layers depend on nothing but the scene: planned side by side
+    jobs: list[tuple[Layer, float | None]] = [
+        (layer, first_layers[band][li - 1].altitude_m if li else None)
+        for band in bands
+        for li, layer in enumerate(first_layers[band])
+    ] + [(layer, None) for _, layer in bridging]
+
+    def one(job: tuple[Layer, float | None]) -> tuple[list[tuple[MissionResult, WallPlan]], list[str], float]:
+        return plan_layer(scene, 0, job[0], takeoff, below_alt_m=job[1])
+
+    done = iter(fork_map(one, jobs, workers))
     for band in bands:
         closest = math.inf
-        for li, layer in enumerate(first_layers[band]):
-            below = first_layers[band][li - 1].altitude_m if li else None
-            got, layer_notes, near = plan_layer(scene, 0, layer, takeoff, below_alt_m=below)
+        for layer in first_layers[band]:
+            got, layer_notes, near = next(done)
             planned += [(layer.altitude_m, i, res, wp) for i, (res, wp) in enumerate(got)]
             notes += [n for n in layer_notes if n not in notes]
             closest = min(closest, near)
@@ -133,9 +150,7 @@ def plan_details(scene: Scene, *, progress: bool = False) -> PlanDetails:
                 f"band {band[0]:.1f}-{band[1]:.1f} m: walls seen from {closest:.1f} m only (narrow gap) lack views; "
                 f"{added} extra gap mission(s) photograph the walls there"
             )
-    if plan.roof:
-        if scene.plan.for_reconstruction:
-            planned += bridges(scene, bands, takeoff, notes)
+    planned += bridges(bridging, list(done), notes)
     planned, empty = _with_photos(planned)
     if empty:
         notes.append(f"{empty} wall mission(s) that would take no photo left out (nothing there to see)")
