@@ -97,6 +97,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="PX4 SIH battery: SIM_BAT_DRAIN/SIM_BAT_MIN_PCT, reset on disarm",
     )
     p.add_argument(
+        "--sih-noise",
+        action="store_true",
+        help="the noise PX4 SITL's SIH shows: EKF2's jitter and wandering height, the height bobbing",
+    )
+    p.add_argument(
+        "--sih",
+        action="store_true",
+        help="PX4 SITL SIH as recorded: --sih-noise --sih-battery, no wind and no GNSS drift",
+    )
+    p.add_argument(
         "--camera",
         choices=("autopilot", "mavlink"),
         default="autopilot",
@@ -154,7 +164,8 @@ def options_from_args(args: argparse.Namespace) -> SimOptions:
         home=args.home,
         battery_s=args.battery_s,
         swap_s=args.swap_s,
-        sih_battery=args.sih_battery,
+        sih_battery=args.sih_battery or args.sih,
+        sih_noise=args.sih_noise or args.sih,
         camera=args.camera,
         truth_log=args.truth_log,
         control_port=args.control_port,
@@ -174,6 +185,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Parse, run until SIGTERM/SIGINT, exit 0 (2 on bad arguments)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.sih and (args.gps_noise_m > 0 or args.wind != (0.0, 0.0)):
+        parser.error("argument --sih: PX4's SIH has no wind and no GNSS drift; drop --wind / --gps-noise-m")
     try:
         options = options_from_args(args)
     except FaultError as exc:

@@ -57,6 +57,7 @@ class SimOptions:
     battery_s: float = 1200.0
     swap_s: float = 1.0
     sih_battery: bool = False
+    sih_noise: bool = False  # the estimator errors of PX4 SITL's SIH (simulator.estimator)
     camera: str = "autopilot"
     truth_log: str | None = None
     control_port: int | None = None
@@ -89,6 +90,7 @@ class Simulator:
             home=options.home,
             ready_s=options.ready_s,
             gps_noise_m=options.gps_noise_m,
+            sih_noise=options.sih_noise,
             seed=options.seed,
             wind_ne=options.wind_ne,
         )
@@ -148,6 +150,7 @@ class Simulator:
             home=list(o.home),
             camera=o.camera,
             sih_battery=o.sih_battery,
+            sih_noise=o.sih_noise,
             battery_s=o.battery_s,
         )
         loop = asyncio.get_running_loop()
@@ -283,6 +286,12 @@ class Simulator:
         lat, lon = (cap.reported_lat_deg, cap.reported_lon_deg) if reported else (cap.lat_deg, cap.lon_deg)
         alt_amsl = cap.reported_alt_amsl_m if math.isfinite(cap.reported_alt_amsl_m) else cap.alt_amsl_m
         rel_alt = cap.reported_rel_alt_m if math.isfinite(cap.reported_rel_alt_m) else cap.rel_alt_m
+        mavlink_camera = self.o.camera == "mavlink"
+        if not mavlink_camera and math.isfinite(cap.ground_distance_m):
+            # PX4's CAMERA_IMAGE_CAPTURED.relative_alt is gpos.alt - terrain_alt (CameraFeedback.cpp),
+            # the range finder's height, not the height above home that GLOBAL_POSITION_INT gives: on
+            # PX4 SITL the roof photos came 2.0-2.3 m below the plan's 24 m that way, AMSL 0.8 m.
+            rel_alt = cap.ground_distance_m
         fields = dict(
             index=cap.index,
             file=cap.file_name,
@@ -302,7 +311,6 @@ class Simulator:
             source=cap.source,
         )
         self.truth.write(cap.t_s, utc_us / 1e6, "capture_missed" if cap.missed else "capture", **fields)
-        mavlink_camera = self.o.camera == "mavlink"
         if cap.missed and not mavlink_camera:
             return
         image = mavlink.MAVLink_camera_image_captured_message(

@@ -57,6 +57,12 @@ REQUESTABLE = {
     141: "ALTITUDE",
 }
 UPLOAD_START_WINDOW_S = 0.5
+# PX4 1.17's mavlink_receiver takes COMMAND_INT in MAV_FRAME_GLOBAL_INT only (param7 AMSL); any other
+# frame (0 GLOBAL, 3/6 relative, ...) is acked MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME (9, newer than
+# this pymavlink's enum; MAVSDK reports it as ERROR) with "frame invalid for command N" on the console.
+FRAME_GLOBAL_INT = 5
+UNSUPPORTED_MAV_FRAME = 9
+NAN_AS_INT = 0x7FF80000  # a float NaN sent as an int32 x/y: PX4 denies the command
 
 
 @dataclass
@@ -68,7 +74,8 @@ class Command:
     sender: tuple[int, int]
     target_component: int
     is_int: bool = False
-    frame: int = 0  # COMMAND_INT frame; 3/6/10/11 mean param7 is above home
+    frame: int = 0  # COMMAND_INT frame (PX4 takes 5, MAV_FRAME_GLOBAL_INT, only)
+    nan_as_int: bool = False  # COMMAND_INT whose x and y are a float NaN's bits
 
     @property
     def p(self) -> tuple[float, float, float, float, float, float, float]:
@@ -89,6 +96,7 @@ def command_from_message(msg: mavlink.MAVLink_message) -> Command:
             int(msg.target_component),
             True,
             int(msg.frame),
+            msg.x == NAN_AS_INT and msg.y == NAN_AS_INT,
         )
     params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
     return Command(
@@ -130,6 +138,13 @@ class CommandHandler:
     def execute(self, cmd: Command) -> list[int]:
         """Handle one command for component ``cmd.target_component``."""
         target = cmd.target_component
+        # PX4 checks a COMMAND_INT's x/y and frame before its target (mavlink_receiver.cpp).
+        if cmd.is_int and cmd.nan_as_int:
+            log.warning("x/y invalid of command %d", cmd.command)
+            return [DENIED]
+        if cmd.is_int and cmd.frame != FRAME_GLOBAL_INT:
+            log.warning("frame invalid for command %d (frame %d)", cmd.command, cmd.frame)
+            return [UNSUPPORTED_MAV_FRAME]
         if target == CAMERA_COMPID:
             if self.camera_mode != "mavlink":
                 return [NO_ACK]  # nobody there (PX4 SITL has no camera component)
@@ -258,8 +273,6 @@ class CommandHandler:
         if not v.armed or v.landed:
             return [TEMP_REJECTED]
         p = list(cmd.p)
-        if cmd.is_int and cmd.frame in (3, 6, 10, 11) and _fin(p[6]):
-            p[6] += v.home_amsl_est  # relative altitude (above PX4's home) -> AMSL
         if not _valid_latlon(p[4], p[5]) or (_fin(p[6]) and abs(p[6] - v.home[2]) > MAX_ALT_OFFSET_M):
             return [DENIED]
         # PX4's navigator reads DO_REPOSITION param4 as radians (MAVSDK's goto_location sends radians).

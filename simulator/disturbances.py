@@ -23,6 +23,8 @@ import random
 from dataclasses import dataclass, field
 
 __all__ = [
+    "BOB_SIGMA_M_S",
+    "BOB_TAU_S",
     "GNSS_TAU_S",
     "GUST_FRACTION",
     "GUST_TAU_S",
@@ -36,6 +38,12 @@ GNSS_TAU_S = 60.0  # correlation time of the EKF's horizontal position error (si
 VERTICAL_FRACTION = 0.4  # height error relative to the horizontal one (PX4 SITL: +-1.2 m at captures)
 GUST_TAU_S = 4.0  # gust correlation time
 GUST_FRACTION = 0.3  # gust standard deviation relative to the mean wind speed
+# PX4 SITL's SIH vehicle does not hold its height still while it flies a survey: on the box survey its
+# estimated height was 0.23 m (median) and up to 0.7 m off the setpoint at the wall photos, moving at up
+# to 0.36 m/s (tlog, LOCAL_POSITION_NED vs POSITION_TARGET_LOCAL_NED). Modelled as a vertical velocity
+# disturbance the height loop (1.2/s) works against: sd 0.45 m/s over 2 s gives a ~0.3 m height error.
+BOB_SIGMA_M_S = 0.45
+BOB_TAU_S = 2.0
 
 
 @dataclass

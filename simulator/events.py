@@ -50,6 +50,9 @@ class Capture:
     reported_lon_deg: float = float("nan")
     reported_alt_amsl_m: float = float("nan")
     reported_rel_alt_m: float = float("nan")
+    # PX4's camera_feedback reports the height above EKF2's terrain estimate (the SIH range finder
+    # over flat ground), not above home: the true height over the ground here (no terrain modelled).
+    ground_distance_m: float = float("nan")
 
 
 @dataclass(frozen=True)

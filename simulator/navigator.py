@@ -1,11 +1,13 @@
 """Mission execution as PX4's navigator does it (``src/modules/navigator/mission*.cpp``).
 
 Walks the stored items from the current one: DO items run at once and are marked reached; NAV
-items fly to their position and count as reached when inside the acceptance radius (param2, else
-NAV_ACC_RAD), within NAV_MC_ALT_RAD vertically and, if param4 gives a yaw, within MIS_YAW_ERR of it;
-only then does the hold time (param1) start, the heading kept where it was accepted (so a photo after
-the hold may be up to MIS_YAW_ERR off the planned yaw, as PX4 SITL's were). MISSION_ITEM_REACHED goes
-out when an item is *done* (after its hold): the DO items after it finish in the same navigator cycle,
+items fly to their position; the hold time (param1) starts when the vehicle is inside the acceptance
+radius (param2, else NAV_ACC_RAD) and within NAV_MC_ALT_RAD vertically, and the item is done when the
+hold has run out and, if param4 gives a yaw, the heading is within MIS_YAW_ERR of it. The yaw setpoint
+stays the item's throughout, so the heading keeps closing on the plan during the hold (PX4 SITL's box
+photos were within 4 deg of plan; the old "heading frozen where accepted" gave 11.9).
+MISSION_ITEM_REACHED goes out when an item is *done* (after its hold): the DO items after it finish in
+the same navigator cycle,
 so PX4 reports the IMAGE_START_CAPTURE after a photo waypoint, never the waypoint (run 3). A waypoint
 passed outside a small acceptance radius is never reached again: PX4's PositionSmoothing steers to a
 point 5 m ahead on the previous->target line and the vehicle creeps away at a fraction of a metre per
@@ -61,7 +63,6 @@ class MissionRunner:
         self.finish_point: tuple[float, float, float, float] | None = None
         self.leg_from: tuple[float, float] = (0.0, 0.0)
         self.runaway = False
-        self.hold_yaw: float | None = None
 
     # -- activation -----------------------------------------------------------------------------
     def activate(self, v: Vehicle) -> None:
@@ -209,13 +210,12 @@ class MissionRunner:
                 return Setpoint(n, e, 0.0, v.yaw_deg, v.cruise, land=True)
             sp = Setpoint(n, e, d, yaw, v.cruise, p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"])
             if self.phase == "approach":
-                if not self._reached(v, item, sp):
+                if not self._position_reached(v, item, sp):
                     return self._creep(v, item, sp)
                 if item.command == 21:
                     self.phase = "landing"
                     return Setpoint(n, e, 0.0, v.yaw_deg, v.cruise, land=True)
                 v.arrived(item.seq)
-                self.hold_yaw = v.yaw_deg if yaw is not None else None
                 if self.replay_camera:
                     self.replay_camera = False
                     v.shoot("resume replay")
@@ -227,11 +227,15 @@ class MissionRunner:
                 else:
                     self.hold_left = 0.0
             if self.phase == "hold":
-                # The heading stays where it was accepted (within MIS_YAW_ERR of the plan).
-                sp.yaw_deg = self.hold_yaw if self.hold_yaw is not None else v.yaw_deg
+                # PX4 (MissionBlock::is_mission_item_reached_or_completed): the hold time runs from the
+                # moment the position is reached; the item is done once it has run out AND the heading
+                # is within MIS_YAW_ERR; the yaw setpoint stays the item's all along, so the heading keeps
+                # closing on the plan during the hold (PX4 SITL's photos: within 3.5 deg).
+                if sp.yaw_deg is None:
+                    sp.yaw_deg = v.yaw_deg
                 self.hold_left -= dt_left
                 dt_left = 0.0
-                if self.hold_left > 0 or not item.autocontinue:
+                if self.hold_left > 0 or not item.autocontinue or not self._yaw_reached(v, sp, yaw):
                     return sp
                 v.item_reached(item.seq)
                 self._advance()
@@ -289,22 +293,21 @@ class MissionRunner:
             return float(item.param2)
         return float(v.params["NAV_ACC_RAD"])
 
-    def _reached(self, v: Vehicle, item: MissionItem, sp: Setpoint) -> bool:
-        p = v.params
+    def _position_reached(self, v: Vehicle, item: MissionItem, sp: Setpoint) -> bool:
+        """Inside the acceptance radius and NAV_MC_ALT_RAD (a NAV_LAND: horizontally only)."""
         if item.command == 93:
             return True
         radius = self._radius(v, item)
-        if item.command == 21:
-            return math.hypot(sp.north - v.n, sp.east - v.e) <= radius
         if math.hypot(sp.north - v.n, sp.east - v.e) > radius:
             return False
-        if abs(sp.down - v.d) > p["NAV_MC_ALT_RAD"]:
-            return False
-        if sp.yaw_deg is not None:
-            err = abs((sp.yaw_deg - v.yaw_deg + 180.0) % 360.0 - 180.0)
-            if err > p["MIS_YAW_ERR"]:
-                return False
-        return True
+        return item.command == 21 or abs(sp.down - v.d) <= v.params["NAV_MC_ALT_RAD"]
+
+    @staticmethod
+    def _yaw_reached(v: Vehicle, sp: Setpoint, yaw: float | None) -> bool:
+        """The item's heading (if it gives one) within MIS_YAW_ERR."""
+        if yaw is None or sp.yaw_deg is None:
+            return True
+        return abs((sp.yaw_deg - v.yaw_deg + 180.0) % 360.0 - 180.0) <= v.params["MIS_YAW_ERR"]
 
     def _advance(self) -> None:
         self.store.current += 1

@@ -18,7 +18,8 @@ import random
 from dataclasses import dataclass
 
 from simulator.battery import Battery, ChargeState
-from simulator.disturbances import GnssDrift, Gusts
+from simulator.disturbances import BOB_SIGMA_M_S, BOB_TAU_S, GaussMarkov, Gusts
+from simulator.estimator import Estimator
 from simulator.events import SEV_CRITICAL, SEV_EMERGENCY, SEV_INFO, Capture, EventQueue
 from simulator.geo import LocalProjection
 from simulator.gimbal_camera import Camera, Gimbal, euler_to_quaternion
@@ -26,6 +27,7 @@ from simulator.mission import MissionStore
 from simulator.navigator import MissionRunner
 from simulator.params import ParamTable
 from simulator.px4 import FlightMode
+from simulator.trajectory import Tracker, Trajectory
 
 __all__ = ["Setpoint", "Vehicle"]
 
@@ -37,7 +39,6 @@ LAND_FAST_SPEED = 1.0  # m/s above LAND_SLOW_ALT (landing from 30 m takes ~34 s 
 LAND_SLOW_ALT = 10.0
 TAKEOFF_DETECT_ALT = 1.0
 SPOOLUP_S = 1.8  # armed on the ground before lifting off ("Takeoff detected" 1.8 s after arming)
-AUTO_ACC_FRACTION = 2.0 / 3  # jerk-limited auto trajectories average ~2/3 of MPC_ACC_HOR (15 m legs ~6-7 s)
 WIND_RESIDUAL = 0.1  # fraction of the mean wind the controller does not reject at once
 # PX4's velocity loop integrates the remaining error (MPC_XY_VEL_I_ACC): holding at a point, a steady
 # wind is rejected over a few seconds (gusts come and go faster than the integrator). Along a leg the
@@ -79,6 +80,7 @@ class Vehicle:
         home: tuple[float, float, float],
         ready_s: float = 3.0,
         gps_noise_m: float = 0.0,
+        sih_noise: bool = False,
         seed: int = 0,
         wind_ne: tuple[float, float] = (0.0, 0.0),
     ) -> None:
@@ -96,7 +98,9 @@ class Vehicle:
         self.gps_noise_m = gps_noise_m
         self.wind_ne = wind_ne
         self.rng = random.Random(seed)
-        self.drift = GnssDrift(gps_noise_m, self.rng)
+        self.drift = Estimator(gps_noise_m, self.rng, sih=sih_noise)
+        # SIH's vehicle bobs in height while it flies (simulator.disturbances.BOB_SIGMA_M_S)
+        self.bob = GaussMarkov(BOB_SIGMA_M_S if sih_noise else 0.0, BOB_TAU_S, self.rng)
         self.gusts = Gusts(wind_ne, self.rng)
         self.gust_ne = (0.0, 0.0)
         self.t = 0.0
@@ -115,6 +119,8 @@ class Vehicle:
         self.wind_i = (0.0, 0.0)  # the velocity integrator's share of the steady wind push
         self.vn = self.ve = self.vd = 0.0
         self.an = self.ae = self.ad = 0.0
+        self.traj = Trajectory(self.n, self.e)  # PX4's horizontal trajectory setpoint (estimator frame)
+        self.tracker = Tracker()  # PX4's position/velocity loops on SIH's airframe
         self.yaw_deg = 0.0
         self.yaw_rate_deg = 0.0
         self.armed = False
@@ -234,7 +240,13 @@ class Vehicle:
         """A truth-log record stamped with the true pose at this instant."""
         lat, lon = self.latlon()
         self.events.truth(
-            event, lat=lat, lon=lon, alt_amsl=self.alt_amsl, rel_alt=self.true_rel_alt, yaw=self.yaw_deg, **fields
+            event,
+            lat=lat,
+            lon=lon,
+            alt_amsl=self.alt_amsl,
+            rel_alt=self.true_rel_alt,
+            yaw=self.yaw_deg,
+            **fields,
         )
 
     # -- arming ---------------------------------------------------------------------------------
@@ -425,6 +437,7 @@ class Vehicle:
                 reported_lon_deg=reported_lon,
                 reported_alt_amsl_m=self.reported_alt_amsl,
                 reported_rel_alt_m=self.reported_rel_alt,
+                ground_distance_m=self.true_rel_alt,
             )
         )
 
@@ -519,6 +532,7 @@ class Vehicle:
         if sp is None or (self.landed and (sp.land or sp.down >= -0.05)):
             self.vn = self.ve = self.vd = 0.0
             self.an = self.ae = self.ad = 0.0
+            self.yaw_rate_deg = 0.0
             return
         if self.landed:
             if self.t - self.armed_at < SPOOLUP_S:
@@ -526,15 +540,10 @@ class Vehicle:
             self.landed = False
             self.touchdown_at = None
             self.liftoff_at = self.t
+            self.traj.reset(self.n, self.e, 0.0, 0.0)
+            self.tracker.reset()
             self.truth("takeoff")
-        a_h = max(0.5, self.params["MPC_ACC_HOR"] * AUTO_ACC_FRACTION)
-        dn, de = sp.north - self.n, sp.east - self.e
-        dist = math.hypot(dn, de)
-        if dist > 1e-6:
-            v = min(sp.speed_h, math.sqrt(2 * a_h * dist), POSITION_GAIN * dist)
-            vn_des, ve_des = dn / dist * v, de / dist * v
-        else:
-            vn_des = ve_des = 0.0
+        vn_sp, ve_sp = self._horizontal(dt, sp)
         if sp.land:
             vd_des = LAND_FAST_SPEED if self.rel_alt > LAND_SLOW_ALT else self.params["MPC_LAND_SPEED"]
         else:
@@ -545,22 +554,19 @@ class Vehicle:
                 # PX4's smooth take-off ramps the climb-rate limit up over MPC_TKO_RAMP_T
                 limit *= max(0.1, (self.t - self.liftoff_at) / ramp_t)
             vd_des = math.copysign(min(limit, math.sqrt(2 * ACC_VERT * abs(dz)), POSITION_GAIN * abs(dz)), dz)
-        dvn, dve = vn_des - self.vn, ve_des - self.ve
-        dv = math.hypot(dvn, dve)
-        max_dv = a_h * dt
-        if dv > max_dv:
-            dvn, dve = dvn / dv * max_dv, dve / dv * max_dv
+        p = self.params
+        gains = (p["MPC_XY_P"], p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_I_ACC"], p["SIH_KDV"])
+        vn, ve = self.tracker.velocity(self.traj, (self.n, self.e, self.vn, self.ve), dt, gains)
         dvd = max(-ACC_VERT * dt, min(ACC_VERT * dt, vd_des - self.vd))
-        self.an, self.ae, self.ad = dvn / dt, dve / dt, dvd / dt
-        self.vn += dvn
-        self.ve += dve
+        self.an, self.ae, self.ad = (vn - self.vn) / dt, (ve - self.ve) / dt, dvd / dt
+        self.vn, self.ve = vn, ve
         self.vd += dvd
         # Wind: the part the velocity loop does not reject pushes the vehicle off its track; the
         # position loop then leans into it, leaving a small steady offset as on a real multicopter,
         # and gusts shake it about that offset.
         steady_n, steady_e = WIND_RESIDUAL * self.wind_ne[0], WIND_RESIDUAL * self.wind_ne[1]
         k = min(1.0, dt / VEL_INTEGRATOR_TAU_S)
-        goal_n, goal_e = (steady_n, steady_e) if math.hypot(vn_des, ve_des) < HOLDING_SPEED_M_S else (0.0, 0.0)
+        goal_n, goal_e = (steady_n, steady_e) if math.hypot(vn_sp, ve_sp) < HOLDING_SPEED_M_S else (0.0, 0.0)
         self.wind_i = (
             self.wind_i[0] + (goal_n - self.wind_i[0]) * k,
             self.wind_i[1] + (goal_e - self.wind_i[1]) * k,
@@ -569,11 +575,25 @@ class Vehicle:
         push_e = steady_e - self.wind_i[1] + GUST_RESIDUAL * self.gust_ne[1]
         self.tn += (self.vn + push_n) * dt
         self.te += (self.ve + push_e) * dt
-        self.td += self.vd * dt
+        bob = 0.0 if sp.land else self.bob.step(dt)
+        self.td += (self.vd + bob) * dt
         if self.td > 0.0:
             self.td = 0.0
             self.vd = min(self.vd, 0.0)
         self._yaw(dt, sp)
+
+    def _horizontal(self, dt: float, sp: Setpoint) -> tuple[float, float]:
+        """Advance PX4's jerk-limited trajectory setpoint towards ``sp``; its velocity.
+
+        Like PositionSmoothing, the setpoint starts again from the vehicle when the vehicle is more
+        than MPC_XY_ERR_MAX from it (lift-off, a push by the wind, a new mode).
+        """
+        p = self.params
+        t = self.traj
+        if math.hypot(t.n - self.n, t.e - self.e) > p["MPC_XY_ERR_MAX"]:
+            t.reset(self.n, self.e, self.vn, self.ve)
+        accel = max(0.5, p["MPC_ACC_HOR"])
+        return t.step(dt, (sp.north, sp.east), sp.speed_h, accel, max(0.5, p["MPC_JERK_AUTO"]))
 
     def _fall(self, dt: float) -> None:
         """Motors off in the air (a forced disarm, a kill): a ballistic fall until the ground."""
@@ -599,11 +619,16 @@ class Vehicle:
                 if dist > 2.0 and speed > 0.5
                 else self.yaw_deg
             )
+        # PX4's HeadingSmoothing: yaw rate up to MPC_YAWRAUTO_MAX, reached and braked at MPC_YAWRAUTO_ACC
+        # (a 90 deg turn takes ~4 s, not 1.5 s), so the heading arrives without overshoot.
         err = wrap180(target - self.yaw_deg)
-        max_step = self.params["MPC_YAWRAUTO_MAX"] * dt
-        step = max(-max_step, min(max_step, err))
-        self.yaw_rate_deg = step / dt if dt > 0 else 0.0
-        self.yaw_deg = wrap180(self.yaw_deg + step)
+        accel = max(1.0, self.params["MPC_YAWRAUTO_ACC"])
+        goal = math.copysign(
+            min(self.params["MPC_YAWRAUTO_MAX"], math.sqrt(2.0 * accel * abs(err)), abs(err) / dt), err
+        )
+        rate = self.yaw_rate_deg + max(-accel * dt, min(accel * dt, goal - self.yaw_rate_deg))
+        self.yaw_rate_deg = rate
+        self.yaw_deg = wrap180(self.yaw_deg + rate * dt)
 
     def _ground_logic(self) -> None:
         p = self.params

@@ -11,6 +11,7 @@ import math
 from typing import Any
 
 import pytest
+from mavsdk.plugins.action import ActionError
 from mavsdk.plugins.mission_raw import MissionRawError
 from mavsdk.plugins.telemetry import FlightMode
 from mavsdk_client import NAN, Client, command_item, connected, distance_m, numbered, waypoint
@@ -353,7 +354,7 @@ def test_delayed_command_times_out_at_the_client_and_still_happens() -> None:
     run(body())
 
 
-def test_takeoff_goto_and_land_commands() -> None:
+def test_takeoff_refused_goto_and_land_commands() -> None:
     async def body() -> None:
         with running_simulator(speed=20, no_gcs=True) as sim:
             async with connected(sim.connection_url) as c:
@@ -367,19 +368,19 @@ def test_takeoff_goto_and_land_commands() -> None:
                     15,
                     "hovering at the take-off altitude",
                 )
-                lat, lon = LocalProjection(47.397743, 8.545594).reproject(20.0, -10.0)
-                await c.action.goto_location(lat, lon, 489.6 + 12.0, 45.0)
-                await c.wait_for(
-                    lambda: distance_m(sim.state()["lat"], sim.state()["lon"], lat, lon) < 0.5
-                    and abs(sim.state()["rel_alt"] - 12.0) < 0.5,
-                    20,
-                    "at the goto point",
-                )
-                await c.wait_for(lambda: abs(sim.state()["yaw"] - 45.0) < 2.0, 10, "goto yaw")
+                here = sim.state()
                 await c.action.land()
                 await c.wait_for(lambda: not sim.state()["armed"], 40, "landed and disarmed")
                 state = sim.state()
-                assert distance_m(state["lat"], state["lon"], lat, lon) < 0.5 and state["landed"]
+                assert (
+                    distance_m(state["lat"], state["lon"], here["lat"], here["lon"]) < 0.5 and state["landed"]
+                )
+                # MAVSDK 4.1 sends goto_location's DO_REPOSITION as COMMAND_INT in MAV_FRAME_GLOBAL (0),
+                # which PX4 1.17 refuses before anything else (UNSUPPORTED_MAV_FRAME; MAVSDK: UNKNOWN).
+                # Last: after that ack MAVSDK's next Action command never returned (land hung).
+                lat, lon = LocalProjection(47.397743, 8.545594).reproject(20.0, -10.0)
+                with pytest.raises(ActionError):
+                    await c.action.goto_location(lat, lon, 489.6 + 12.0, 45.0)
 
     run(body())
 
@@ -539,5 +540,30 @@ def test_mission_plugin_survey_like_flight_a() -> None:
                     w, x, y, z = cap["q"]
                     pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
                     assert pitch == pytest.approx(-90.0, abs=1.0)
+
+    run(body())
+
+
+def test_captured_relative_altitude_is_the_height_over_the_ground_not_over_home() -> None:
+    """PX4's CAMERA_IMAGE_CAPTURED.relative_alt is gpos.alt - terrain_alt (CameraFeedback.cpp: SIH's
+    range finder over its flat ground), while its alt is EKF2's AMSL estimate: on PX4 SITL the box's
+    roof photos came 2.0-2.3 m under the planned 24 m that way with AMSL only 0.8 m under (recorded
+    2026-12-23). With the SIH estimator's vertical error the two disagree here too, by that error."""
+    points = [(10.0, 0.0), (10.0, 10.0)]
+
+    async def body() -> None:
+        with running_simulator(speed=25, no_gcs=True, sih_noise=True, seed=5) as sim:
+            async with connected(sim.connection_url) as c:
+                await c.upload_and_settle(survey(points))
+                await arm_and_start(c)
+                await c.wait_for(lambda: bool(sim.state()["mission_finished"]), 40, "mission finished")
+                await c.wait_for(lambda: len(c.captures) >= 2, 5, "two CAMERA_IMAGE_CAPTURED")
+                truth = [r for r in sim.truth() if r["event"] == "capture"]
+                for cap, true in zip(c.captures, truth, strict=True):
+                    assert cap["relative_alt"] / 1000 == pytest.approx(true["rel_alt"], abs=0.002)
+                    estimate_error = cap["alt"] / 1000 - true["alt_amsl"]
+                    assert abs(estimate_error) > 0.1  # the estimate is off (this seed) ...
+                    # ... and relative_alt does not carry it, as it would above home
+                    assert abs(cap["relative_alt"] / 1000 - (cap["alt"] / 1000 - 489.6)) > 0.1
 
     run(body())

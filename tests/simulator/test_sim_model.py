@@ -251,7 +251,9 @@ def test_takeoff_climbs_at_mpc_tko_speed_and_mission_photo_is_taken_at_the_waypo
     assert v.mode == FlightMode.MISSION  # PX4 loiters in Mission mode when finished
 
 
-def test_hold_starts_only_when_position_and_yaw_are_reached() -> None:
+def test_a_waypoint_is_done_only_after_its_hold_and_with_its_heading() -> None:
+    """The item after a held waypoint starts only once the hold is over and the heading is within
+    MIS_YAW_ERR (when the hold starts is test_sim_px4_fidelity's)."""
     v, events = make_vehicle()
     start_mission(v, [wp(0, 0, 0, 10), wp(0, 10, 0, 10, hold=3.0, yaw=180.0), wp(0, 20, 0, 10)])
     run(v, 200, until=lambda: v.store.current == 2)
@@ -412,9 +414,10 @@ def test_a_waypoint_passed_outside_a_small_radius_is_never_reached_and_the_vehic
         assert v.store.current == 2 and not truths(events.drain(), "runaway")
 
 
-def test_a_heading_accepted_within_mis_yaw_err_is_kept_for_the_photo() -> None:
-    """PX4 starts the hold once the heading is within MIS_YAW_ERR and photographs after it: the
-    photo may be that far off (PX4 SITL's were 10-12 deg off), no further."""
+def test_a_heading_arriving_after_the_hold_is_photographed_within_mis_yaw_err() -> None:
+    """A slow turn that is still under way when the hold is over: PX4 ends the item as soon as the
+    heading is within MIS_YAW_ERR, so the photo may be that far off, no further (PX4 SITL's roof
+    photo after a large turn: 10.6 deg)."""
     v, events = make_vehicle(MPC_YAWRAUTO_MAX=8.0)
     start_mission(
         v,

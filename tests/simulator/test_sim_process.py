@@ -24,6 +24,8 @@ from simulator.testing import free_udp_port, running_simulator
         (["--home", "47.3,8.5"], "--home must be LAT,LON,ALT_AMSL"),
         (["--speed", "0"], "must be > 0"),
         (["--camera", "usb"], "invalid choice"),
+        (["--sih", "--wind", "3,0"], "SIH has no wind and no GNSS drift"),
+        (["--sih", "--gps-noise-m", "2"], "SIH has no wind and no GNSS drift"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_clear_line(args: list[str], needle: str) -> None:

@@ -131,3 +131,40 @@ def test_mission_start_right_after_upload_is_rejected_like_run0(raw_sim: Any) ->
     assert "Switching to Mission is currently not available" in texts
     hb = client.recv(2.0, {"HEARTBEAT"})
     assert hb is not None and hb.custom_mode != (4 << 16 | 4 << 24)  # still not in Mission
+
+
+def _command_int(
+    client: Any, command: int, frame: int, x: int, y: int, z: float, params: tuple = (0, 0, 0, 0)
+) -> list[int]:
+    """Send one COMMAND_INT and collect its acks (up to 1.5 s)."""
+    client.send(mavlink.MAVLink_command_int_message(1, 1, frame, command, 0, 0, *params, x, y, z))
+    results = []
+    deadline = time.monotonic() + 1.5
+    while not results and time.monotonic() < deadline:
+        msg = client.recv(deadline - time.monotonic(), {"COMMAND_ACK"})
+        if msg is not None and msg.command == command:
+            results.append(int(msg.result))
+    return results
+
+
+def test_command_int_is_taken_in_the_global_int_frame_only_like_px4(raw_sim: Any) -> None:
+    """PX4 1.17 (mavlink_receiver.cpp) refuses a COMMAND_INT in any frame but MAV_FRAME_GLOBAL_INT (5)
+    with result 9 (UNSUPPORTED_MAV_FRAME): the executor's DO_SET_HOME in frame 0 got exactly that from
+    PX4 SITL (recorded 2026-12-23, the box survey stopped before its first flight) while the simulator
+    used to accept it. The refused command changes nothing; the same command in frame 5 is applied."""
+    _, client = raw_sim
+    home = client.recv(5.0, {"HOME_POSITION"})
+    assert home is not None
+    x, y = home.latitude, home.longitude
+    wanted = home.altitude / 1000.0 + 1.5
+    for frame in (0, 3, 6, 11):  # GLOBAL, GLOBAL_RELATIVE_ALT (+ its _INT twin), GLOBAL_TERRAIN_ALT_INT
+        assert _command_int(client, 179, frame, x, y, wanted) == [9], f"frame {frame}"
+    client.drain()
+    unchanged = client.recv(5.0, {"HOME_POSITION"})
+    assert unchanged is not None and abs(unchanged.altitude - home.altitude) < 20  # mm
+    nan_bits = 0x7FF80000
+    assert _command_int(client, 179, 5, nan_bits, nan_bits, wanted) == [2]  # NaN sent as int: DENIED
+    assert _command_int(client, 179, 5, x, y, wanted) == [0]
+    client.drain()
+    moved = client.recv(5.0, {"HOME_POSITION"})
+    assert moved is not None and abs(moved.altitude / 1000.0 - wanted) < 0.02
