@@ -46,7 +46,15 @@ from missions.geodesy import GEOD
 from missions.mavlink_items import RawItem
 from missions.model import ItemKind, Survey
 
-__all__ = ["CaptureGate", "PoseTolerance", "Shot", "ShutterLag", "planned_holds", "wire_holds", "with_pose_wait"]
+__all__ = [
+    "CaptureGate",
+    "PoseTolerance",
+    "Shot",
+    "ShutterLag",
+    "planned_holds",
+    "wire_holds",
+    "with_pose_wait",
+]
 
 ARRIVED_M = 2.0  # the wait for the pose starts inside PX4's acceptance radius (NAV_ACC_RAD)
 
@@ -55,12 +63,16 @@ def wire_holds(items: list[RawItem], unattended_s: float) -> list[RawItem]:
     """The items as uploaded: every photo waypoint holds ``unattended_s`` (idempotent)."""
     waypoints = {slot.waypoint_seq for slot in photo_slots(items)}
     return [
-        it.model_copy(update={"param1": max(float(it.param1 or 0.0), unattended_s)}) if it.seq in waypoints else it
+        it.model_copy(update={"param1": max(float(it.param1 or 0.0), unattended_s)})
+        if it.seq in waypoints
+        else it
         for it in items
     ]
 
 
-def planned_holds(items: list[RawItem], unattended_s: float, hold_of: Callable[[RawItem], float]) -> list[RawItem]:
+def planned_holds(
+    items: list[RawItem], unattended_s: float, hold_of: Callable[[RawItem], float]
+) -> list[RawItem]:
     """Undo :func:`wire_holds` (a mission read back after a restart): the planned holds again."""
     waypoints = {slot.waypoint_seq for slot in photo_slots(items)}
     return [
@@ -124,6 +136,13 @@ class PoseTolerance:
     # A wait that ran out re-approaches the pose this often (a fresh hold) before the photo is shot
     # wherever the vehicle is: a gust that outlasts one 12 s wait (4 s correlation) rarely outlasts two.
     reapproaches: int = 2
+    # A vehicle still closing on the pose at least this fast is waited for while it can reach the
+    # tight ``position_m`` with ``closing_margin_s`` of the wait to spare: PX4 overshoots a photo
+    # waypoint by 0.3-0.5 m (run1_flightA: 0.31 m past and still going) and its velocity integrator
+    # brings it back at only 0.05-0.07 m/s, so a tolerance that widens with the wait met the vehicle
+    # on its way back and shot 0.31-0.33 m off in ideal conditions, where a few seconds more gave 0.15 m.
+    closing_m_s: float = 0.02
+    closing_margin_s: float = 1.0
     fresh_s: float = 0.5  # a position older than this (wall) is not judged
     unattended_hold_s: float = 15.0  # the hold on the wire: PX4 shoots by itself after it
     shutter_lag_s: float = 0.1  # first guess of decision-to-shutter (vehicle s), then learned (ShutterLag)
@@ -171,7 +190,9 @@ def pose_error(
     gusts move a holding vehicle at decimetres a second, so judging the sample itself shoots where
     the vehicle was, not where it is (at 3x fast time that was 0.3-0.4 m).
     """
-    azimuth, _, distance = GEOD.inv(snap.longitude_deg, snap.latitude_deg, slot.longitude_deg, slot.latitude_deg)
+    azimuth, _, distance = GEOD.inv(
+        snap.longitude_deg, snap.latitude_deg, slot.longitude_deg, slot.latitude_deg
+    )
     north = distance * math.cos(math.radians(azimuth))
     east = distance * math.sin(math.radians(azimuth))
     if ahead_s > 0.0 and math.isfinite(snap.north_m_s) and math.isfinite(snap.east_m_s):
@@ -294,11 +315,25 @@ class CaptureGate:
         ahead_s = max(0.0, age_s) * snap.clock_rate + self.lag.seconds
         error = pose_error(snap, slot, heading, ahead_s, base)
         refusal = _refusal(snap, error, tol, waited_s=waited, age_s=age_s, ahead_s=ahead_s)
+        if refusal is None and _worth_waiting(
+            error, pose_error(snap, slot, heading, ahead_s + 1.0, base), tol, limit - waited
+        ):
+            refusal = "closing"
         if refusal is not None:
             self.refused.setdefault(slot.waypoint_seq, Counter())[refusal] += 1
             return None
         self.fired.add(slot.waypoint_seq)
         return Shot(slot, "pose", error, waited, ahead_s, dict(self.refused.get(slot.waypoint_seq, {})))
+
+
+def _worth_waiting(now: PoseError, in_1s: PoseError, tol: PoseTolerance, left_s: float) -> bool:
+    """The vehicle is still closing on the pose (``in_1s``: one vehicle second further along its
+    velocity) fast enough to reach the tight tolerance with ``closing_margin_s`` of the wait left: a
+    better photo for the waiting, where the widening tolerance would shoot now."""
+    closing = now.distance_m - in_1s.distance_m
+    if closing < tol.closing_m_s or now.distance_m <= tol.position_m:
+        return False
+    return (now.distance_m - tol.position_m) / closing <= left_s - tol.closing_margin_s
 
 
 def _refusal(

@@ -69,6 +69,31 @@ def test_a_15_m_leg_into_a_hold_takes_as_long_as_on_px4() -> None:
     assert near and 0.6 <= statistics.mean(near) <= 1.4, near  # flightA: 0.98 m/s at 1.0 m
 
 
+def test_a_waypoint_with_a_hold_is_overshot_as_on_px4() -> None:
+    """run1_flightA, corner items 9 and 17 (15 m legs at 5 m/s, 1 m radius): PX4 entered the radius
+    at 1.0-1.1 m/s, passed the waypoint 1.0-1.3 s later still moving along the leg at 0.44-0.54 m/s,
+    and item 17 was 0.31 m past it 1.5 s after entering (its hold then ended). So a photo waypoint is
+    overshot by more than 0.3 m and the vehicle comes back to it afterwards: what precise capture's
+    gate has to wait through (the old point mass stopped short of the waypoint)."""
+    v, _ = vehicle()
+    start_mission(
+        v, [wp(0, 0, 0, 20, hold=1.0, radius=1.0), wp(0, 15, 0, 20, hold=10.0, radius=1.0), wp(0, 15, -15, 20)]
+    )
+    fly(v, 120, lambda: v.store.current >= 1 and v.runner.phase == "approach")
+    fly(v, 30, lambda: math.hypot(v.n - 15.0, v.e) <= 1.0)
+    entered, passed, past = v.t, None, []
+    while v.t - entered < 8.0:
+        v.step(0.05)
+        if passed is None and v.n >= 15.0:
+            passed = (v.t - entered, v.vn)
+        past.append(v.n - 15.0)
+    assert passed is not None, max(past)
+    assert 0.8 <= passed[0] <= 1.5, passed  # PX4: 1.0-1.3 s after entering
+    assert 0.35 <= passed[1] <= 0.7, passed  # PX4: 0.44-0.54 m/s along the leg
+    assert max(past) >= 0.31, max(past)  # PX4 item 17: 0.31 m past and still going
+    assert abs(past[-1]) < max(past), past[-1]  # and back towards the waypoint in the hold
+
+
 def box_like_wall(v: Vehicle) -> list[Capture]:
     """Six photo waypoints 2.6 m apart along a wall (2 m radius, 1 s hold, heading 90 deg), as the
     box survey's; returns the captures."""
