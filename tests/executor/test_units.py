@@ -636,3 +636,22 @@ def test_camera_images_take_a_geotag_recorded_without_its_event_as_geotagged(tmp
     assert [(r["image_index"], r["status"], r["photo_id"], r["file_name"]) for r in rows] == [
         (2, "geotag", "w1", "IMG_0003.JPG")
     ]
+
+
+def test_a_vehicle_still_closing_on_its_pose_is_waited_for_while_the_wait_allows() -> None:
+    """PX4 overshoots a photo waypoint and creeps back at a few centimetres a second (its velocity
+    integrator; run1_flightA): 0.3 m past the pose after 7 s, coming back at 0.06 m/s, the widened
+    tolerance (0.33 m by then) would take it there; it is waited for, since it reaches 0.15 m in
+    about 2.5 s with 6 s of the wait left. With too little of the wait left it is taken at once, and
+    a vehicle standing still 0.3 m off is taken too (waiting would not bring it closer)."""
+    slot, frame = _slot_and_frame()
+    hold = {3: 1.0 + PoseTolerance().expected_wait_s}
+    creeping = _holding(frame, north_m=0.3, north_m_s=-0.06, age_s=0.0, now=100.0)
+    standing = _holding(frame, north_m=0.3, north_m_s=0.0, age_s=0.0, now=100.0)
+    whys = {}
+    for name, snap, at in (("creeping", creeping, 7.0), ("late", creeping, 11.0), ("standing", standing, 7.0)):
+        gate = CaptureGate(PoseTolerance(shutter_lag_s=0.1))
+        assert gate.due(snap, [slot], {3: 0.0}, now_s=100.0, vehicle_s=0.0, hold_s=hold) is None  # arrived
+        shot = gate.due(snap, [slot], {3: 0.0}, now_s=100.0, vehicle_s=at, hold_s=hold)
+        whys[name] = shot.why if shot is not None else dict(gate.refused[3])
+    assert whys == {"creeping": {"off": 1, "closing": 1}, "late": "pose", "standing": "pose"}, whys
