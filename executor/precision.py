@@ -23,8 +23,11 @@ PX4 SITL's photos were 0.6-0.9 m (median) from their poses. So:
   on the wire (``reapproaches`` times per photo; only then is the photo shot wherever the vehicle is,
   "hold over"). The wire's hold never grows: with the executor gone (kill -9, a hand-over) PX4
   shoots after ``unattended_hold_s`` and flies on, as before;
-* MIS_YAW_ERR is lowered to the heading tolerance, because PX4 keeps the heading where it
-  accepted it (the heading has to be right before the hold starts).
+* a vehicle still closing on the pose is waited for while it can reach the tight tolerance in time:
+  PX4 overshoots a photo waypoint and comes back slowly (its velocity integrator), so the widening
+  tolerance alone would meet it on its way back, 0.3 m off (docs/px4.md item 12);
+* MIS_YAW_ERR is lowered to the heading tolerance: PX4 ends a waypoint only once the heading is
+  within it.
 
 >>> tol = PoseTolerance()
 >>> [round(tol.position_after(t), 2) for t in (0.0, 6.0, 9.0, 60.0)]  # widens with the wait, bounded
