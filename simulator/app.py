@@ -307,7 +307,8 @@ class Simulator:
             camera_yaw=cap.camera_yaw_deg,
             reported_lat=lat,
             reported_lon=lon,
-            reported_rel_alt=rel_alt,
+            reported_alt_amsl=alt_amsl,  # the message's `alt`: EKF2's AMSL, what the executor geotags
+            reported_rel_alt=rel_alt,  # the message's `relative_alt`: the height over the ground
             source=cap.source,
         )
         self.truth.write(cap.t_s, utc_us / 1e6, "capture_missed" if cap.missed else "capture", **fields)

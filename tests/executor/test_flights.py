@@ -562,7 +562,9 @@ def test_kill9_resume_accounts_for_every_camera_image_and_dataset_ties_every_fil
             for r in truth
             if abs(r["reported_lat"] - tag.latitude_deg) < 2e-7
             and abs(r["reported_lon"] - tag.longitude_deg) < 2e-7
-            and abs(r["reported_rel_alt"] - tag.relative_altitude_m) < 0.01  # the levels share x, y
+            # the levels share x, y; the geotag's height is the capture's AMSL `alt` (its
+            # relative_alt is PX4's height over the ground, off the estimate by GNSS drift)
+            and abs(r["reported_alt_amsl"] - tag.altitude_amsl_m) < 0.01
         )
         for tag in tags
     }

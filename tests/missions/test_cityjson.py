@@ -279,11 +279,13 @@ def _assert_clear_within_the_plans_gnss_promise(
     min clearance, and each true capture point keeps min clearance less the drift beyond
     ``gps_error_m`` and less the estimate's distance from its planned photo (drift = estimate -
     truth, from the simulator's truth log)."""
-    t, plan = survey["takeoff"], survey["plan"]
+    plan = survey["plan"]
     rx, ry = geo.frame.to_local(
         np.array([c["reported_lat"] for c in captures]), np.array([c["reported_lon"] for c in captures])
     )
-    rz = [c["reported_rel_alt"] + t["altitude_amsl_m"] - geo.frame.altitude_amsl_m for c in captures]
+    # the estimate's height is the capture's AMSL `alt`; its relative_alt is PX4's height over the
+    # ground (the range finder's), which does not carry the estimate's vertical drift
+    rz = [c["reported_alt_amsl"] - geo.frame.altitude_amsl_m for c in captures]
     reported_xyz = np.column_stack([rx, ry, rz])
     planned = np.array([[i["x_m"], i["y_m"], i["z_m"]] for m in survey["missions"] for i in m["items"] if i["kind"] == "photo"])
     tracking = np.linalg.norm(reported_xyz[:, None, :] - planned[None], axis=2).min(axis=1)

@@ -565,5 +565,9 @@ def test_captured_relative_altitude_is_the_height_over_the_ground_not_over_home(
                     assert abs(estimate_error) > 0.1  # the estimate is off (this seed) ...
                     # ... and relative_alt does not carry it, as it would above home
                     assert abs(cap["relative_alt"] / 1000 - (cap["alt"] / 1000 - 489.6)) > 0.1
+                    # the truth log keeps both as sent: tests tie a geotag (its AMSL from `alt`) to
+                    # its image by them
+                    assert cap["alt"] / 1000 == pytest.approx(true["reported_alt_amsl"], abs=0.001)
+                    assert cap["relative_alt"] / 1000 == pytest.approx(true["reported_rel_alt"], abs=0.001)
 
     run(body())
