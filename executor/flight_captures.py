@@ -250,6 +250,8 @@ class CaptureSteps(FlightState):
         )
         self._expect = {PxMode.HOLD, PxMode.MISSION, PxMode.TAKEOFF}
         await self._upload(self._retake_items(slot), f"{what} {slot.photo_id}")
+        # PX4 holds anew from the start on (the vehicle is at the pose already): the gate's wait too
+        self._gate.mission_moved(self.link.vehicle_time_s())
         await self._start_mission(what)
         self._odd_mode_since = None
         self._autopilot_mode = None

@@ -192,6 +192,10 @@ class WatchSteps(FlightState):
         it) so the photo just taken is not taken again. The jump is re-sent while PX4 still names the
         waypoint (idempotent: it only ever skips that one capture item); if it never takes, the hold
         ends by itself and the second capture is marked a duplicate."""
+        # PX4's hold at the next waypoint may run from this jump on (a corner photo: the same spot),
+        # however long the jump's confirmation keeps this tick from the gate
+        after = next((it.seq for it in self.raw[capture_seq + 1 :] if it.is_position), None)
+        self._gate.mission_moved(self.link.vehicle_time_s(), after)
         for _ in range(SKIP_TRIES):
             try:
                 await self.link.set_mission_current(capture_seq + 1, timeout_s=SKIP_CONFIRM_S)

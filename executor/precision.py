@@ -262,7 +262,13 @@ class CaptureGate:
     def __init__(self, tolerance: PoseTolerance) -> None:
         self.tolerance = tolerance
         self.fired: set[int] = set()  # waypoint seqs whose capture was triggered (this upload)
-        self.waits: dict[int, float] = {}  # waypoint seq -> when the hold was first seen
+        self.waits: dict[int, float] = {}  # waypoint seq -> when PX4's hold may have begun (vehicle s)
+        # waypoint seq -> the earliest PX4's hold there may have begun (vehicle s): the jump or start
+        # that made it current, else the last sample that saw the vehicle outside ARRIVED_M
+        self.floors: dict[int, float] = {}
+        # the executor's last jump or start not yet seen: (the waypoint it leads to, None: the next
+        # photo waypoint seen; vehicle s)
+        self.moved: tuple[int | None, float] | None = None
         self.refused: dict[int, Counter[str]] = {}  # waypoint seq -> ticks refused, by reason
         self.reapproached: Counter[str] = Counter()  # photo id -> holds asked anew (kept over uploads)
         self.lag = ShutterLag(tolerance.shutter_lag_s)  # kept over uploads: the link stays the same
@@ -272,7 +278,22 @@ class CaptureGate:
         """A new upload: new sequence numbers."""
         self.fired.clear()
         self.waits.clear()
+        self.floors.clear()
         self.refused.clear()
+        self.moved = None
+
+    def mission_moved(self, vehicle_s: float, waypoint_seq: int | None = None) -> None:
+        """The executor is about to move PX4 on to ``waypoint_seq`` (the jump past a capture item;
+        None: a start after an upload, to the first photo waypoint seen), at vehicle time ``vehicle_s``.
+
+        PX4 starts a waypoint's hold the moment the position is inside its acceptance radius
+        (MissionBlock::is_mission_item_reached_or_completed: ``_time_wp_reached``, before the
+        heading is checked), so at a corner photo (the next pose at the same spot, another heading)
+        the hold runs from the jump itself. The executor only sees the new waypoint once the jump
+        call returns and MISSION_CURRENT names it: on PX4 SITL that took up to 2.05 s after a shot,
+        and a wait counted from then ran past PX4's own hold end (wall-01-p007, docs/px4.md)."""
+        if math.isfinite(vehicle_s):
+            self.moved = (waypoint_seq, vehicle_s)
 
     def due(
         self,
@@ -299,9 +320,9 @@ class CaptureGate:
             return None
         heading = planned_heading.get(slot.waypoint_seq)
         base = self.amsl_base_m
-        if slot.waypoint_seq not in self.waits and pose_error(snap, slot, heading).horizontal_m > ARRIVED_M:
+        if slot.waypoint_seq not in self.waits and not self._hold_begun(snap, slot, heading, now_s, vehicle_s):
             return None  # still on the way
-        waited = vehicle_s - self.waits.setdefault(slot.waypoint_seq, vehicle_s)
+        waited = vehicle_s - self.waits[slot.waypoint_seq]
         tol = self.tolerance
         # hold_s is the planned hold plus the budgeted wait; the wait may run on to max_wait_s
         limit = hold_s.get(slot.waypoint_seq, 0.0) - tol.expected_wait_s + tol.max_wait_s
@@ -327,6 +348,27 @@ class CaptureGate:
             return None
         self.fired.add(slot.waypoint_seq)
         return Shot(slot, "pose", error, waited, ahead_s, dict(self.refused.get(slot.waypoint_seq, {})))
+
+
+    def _hold_begun(
+        self, snap: Snapshot, slot: PhotoSlot, heading: float | None, now_s: float, vehicle_s: float
+    ) -> bool:
+        """Whether PX4 may be holding at ``slot``'s waypoint; if so, ``waits`` gets the earliest
+        vehicle time its hold may have begun (PX4's criterion: inside the acceptance radius, from
+        the jump that made the waypoint current or the last sample that saw the vehicle outside),
+        so the wait's limit comes before PX4 ends the wire's hold by itself."""
+        seq = slot.waypoint_seq
+        if seq not in self.floors:
+            self.floors[seq] = vehicle_s
+            if self.moved is not None and self.moved[0] in (None, seq):
+                self.floors[seq] = min(vehicle_s, self.moved[1])
+            self.moved = None
+        sample_s = vehicle_s - max(0.0, now_s - snap.position_t) * snap.clock_rate
+        if pose_error(snap, slot, heading).horizontal_m > ARRIVED_M:
+            self.floors[seq] = max(self.floors[seq], min(sample_s, vehicle_s))
+            return False
+        self.waits[seq] = min(self.floors[seq], vehicle_s)
+        return True
 
 
 def _worth_waiting(now: PoseError, in_1s: PoseError, tol: PoseTolerance, left_s: float) -> bool:

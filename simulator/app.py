@@ -113,6 +113,7 @@ class Simulator:
         self.delay: dict[int, tuple[float, int]] = {}
         self._delayed: set[tuple[int, tuple[int, int]]] = set()
         self.scheduled: list[FaultSpec] = []
+        self.late_current: list[float] = []  # late_current faults waiting for the next MISSION_SET_CURRENT
         self.upload_drops: list[float] = []  # upload_link_drop faults waiting for the next upload
         self._stop = asyncio.Event()
         self._last_reached = -1
@@ -436,6 +437,10 @@ class Simulator:
             self.vehicle.runner.mission_changed(self.vehicle)
 
     def _on_set_current(self, seq: int) -> bool:
+        if self.late_current:
+            seconds = self.late_current.pop(0)
+            self.telemetry.hold_current(self.vehicle.store.current, time.monotonic() + seconds)
+            self._truth("fault", kind="late_current", seq=seq, seconds=seconds)
         self.vehicle.runner.set_current(self.vehicle, seq)
         self._truth("set_current", seq=seq)
         return True
@@ -462,6 +467,8 @@ class Simulator:
             self.mission.fail_uploads += int(fault.get("count", 1))
         elif name == "battery_drop":
             self.vehicle.battery.drop_to(fault.get("to", 0.2))
+        elif name == "late_current":
+            self.late_current.extend([fault.get("seconds", 2.0)] * int(fault.get("count", 1)))
         elif name == "home_shift":
             self.vehicle.shift_home_altitude(fault.get("by", 0.0))
         elif name == "reboot":

@@ -15,6 +15,9 @@ Specs are ``NAME:key=value,key=value``:
   mission upload starts (MISSION_COUNT), in the middle of the transfer;
 * ``battery_drop:at=40,to=0.2`` - the charge falls to ``to`` at simulated second ``at``;
 * ``miss_capture:index=3`` or ``miss_capture:count=1`` - that image (or the next N) is never taken;
+* ``late_current:seconds=2,count=1`` - the next ``count`` MISSION_SET_CURRENT take effect at once,
+  but MISSION_CURRENT keeps naming the item before for ``seconds`` of wall time (a loaded link or
+  machine: on PX4 SITL the executor saw the jump past a capture item up to 2 s after its shot);
 * ``home_shift:at=40,by=-1.5`` - PX4's home altitude moves by ``by`` metres (EKF2's height reset in
   flight: on PX4 SITL home moved 486.5-488.5 m within one flight, 488.0 m set at the ground). Items
   relative to home and the reported relative altitude follow it; AMSL items and AMSL reports do not.
@@ -32,6 +35,7 @@ FAULT_NAMES = (
     "deny",
     "fail_upload",
     "home_shift",
+    "late_current",
     "link_drop",
     "miss_capture",
     "upload_link_drop",
@@ -43,6 +47,7 @@ _KEYS = {
     "fail_upload": {"count"},
     "battery_drop": {"at", "to"},
     "home_shift": {"at", "by"},
+    "late_current": {"seconds", "count"},
     "miss_capture": {"index", "count"},
     "upload_link_drop": {"seconds", "count"},
     "reboot": {"at", "seconds"},

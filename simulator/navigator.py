@@ -98,7 +98,11 @@ class MissionRunner:
             self.phase = "start"
 
     def set_current(self, v: Vehicle, seq: int) -> None:
-        """MISSION_SET_CURRENT: in flight in Mission mode the vehicle heads for it at once."""
+        """MISSION_SET_CURRENT: in flight in Mission mode the vehicle heads for it at once. The item
+        already current changes nothing (MissionBase::checkMissionDataChanged compares current_seq):
+        a hold under way goes on from where it was, it does not start again."""
+        if seq == self.store.current and not self.store.finished and self.phase in ("approach", "hold"):
+            return
         self.store.current = seq
         self.store.finished = False
         if v.mode == FlightMode.MISSION and v.armed and self.phase != "takeoff":

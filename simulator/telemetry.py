@@ -65,6 +65,7 @@ class Telemetry:
         self.v = vehicle
         self.sysid = sysid
         self.armed_lag_s = 0.0  # wall seconds from arming to the first heartbeat that shows it
+        self._held_current: tuple[int, float] | None = None  # (seq shown, until monotonic): late_current
         self.armed_at: float | None = None  # wall time of the last arming
         self.unix0_us = unix0_us
         self.streams: dict[str, _Stream] = {
@@ -264,8 +265,16 @@ class Telemetry:
             float("nan"), math.hypot(v.vn, v.ve), int(v.yaw_deg % 360), throttle, v.alt_amsl, -v.vd
         )
 
+    def hold_current(self, seq: int, until_wall_s: float) -> None:
+        """MISSION_CURRENT names ``seq`` until the monotonic ``until_wall_s`` (the late_current fault)."""
+        self._held_current = (seq, until_wall_s)
+
     def mission_current(self) -> mavlink.MAVLink_message:
         store = self.v.store
+        held = self._held_current
+        shown = store.current
+        if held is not None and time.monotonic() < held[1]:
+            shown = held[0]
         total = len(store.items)
         if total == 0:
             state, total_field = 1, 65535
@@ -278,7 +287,7 @@ class Telemetry:
         else:
             state, total_field = 2, total
         mode = 1 if self.v.mode == FlightMode.MISSION else 2
-        return mavlink.MAVLink_mission_current_message(min(store.current, 65535), total_field, state, mode)
+        return mavlink.MAVLink_mission_current_message(min(shown, 65535), total_field, state, mode)
 
     def mission_item_reached(self) -> mavlink.MAVLink_message | None:
         if self.v.seq_reached < 0:
