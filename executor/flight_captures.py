@@ -5,6 +5,7 @@ A part of :class:`executor.flight.FlightRunner` (its state: :class:`executor.fli
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import math
 import time
@@ -32,6 +33,9 @@ from executor.link import Capture, PxMode, Reached, Snapshot
 from missions.geotag import Geotag
 from missions.mavlink_items import Command as Cmd
 from missions.mavlink_items import RawItem
+
+# vehicle s from a pause to a start: PX4's gimbal-neutral timer (250 ms) has gone off by then
+GIMBAL_NEUTRAL_WAIT_S = 0.5
 
 __all__ = ["CaptureSteps"]
 
@@ -248,13 +252,29 @@ class CaptureSteps(FlightState):
         await self.link.wait_for(
             lambda s: s.mode is PxMode.HOLD or not s.link_alive(), timeout_s=10.0, what="HOLD mode"
         )
+        held_s = self.link.vehicle_time_s()
         self._expect = {PxMode.HOLD, PxMode.MISSION, PxMode.TAKEOFF}
         await self._upload(self._retake_items(slot), f"{what} {slot.photo_id}")
+        await self._until_gimbal_neutral(held_s)
         # PX4 holds anew from the start on (the vehicle is at the pose already): the gate's wait too
         self._gate.mission_moved(self.link.vehicle_time_s())
         await self._start_mission(what)
         self._odd_mode_since = None
         self._autopilot_mode = None
+
+    async def _until_gimbal_neutral(self, held_s: float) -> None:
+        """Wait until PX4 has put the gimbal to neutral after the pause (vehicle seconds from
+        ``held_s``, when HOLD was seen). PX4 does it by a 250 ms timer the pause starts and nothing
+        cancels (Navigator::neutralize_gimbal_if_control_activated): a mission started within it
+        replays its gimbal item first and then loses it to neutral, and the photo is taken at 0 deg
+        (PX4 SITL: pause to start in 116 ms, roof-p015 at 0 deg, planned -90)."""
+        rate = self.link.snapshot.clock_rate
+        if not math.isfinite(held_s) or not math.isfinite(self.link.vehicle_time_s()):
+            await asyncio.sleep(GIMBAL_NEUTRAL_WAIT_S)
+            return
+        deadline = time.monotonic() + GIMBAL_NEUTRAL_WAIT_S / max(rate, 0.1) + 1.0
+        while self.link.vehicle_time_s() < held_s + GIMBAL_NEUTRAL_WAIT_S and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)
 
     def _check_watches(self, now: float) -> None:
         done = None

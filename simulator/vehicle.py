@@ -33,6 +33,7 @@ __all__ = ["Setpoint", "Vehicle"]
 
 GRAVITY = 9.81
 MAX_SUBSTEP_S = 0.05
+GIMBAL_NEUTRAL_DELAY_S = 0.25  # navigator_main.cpp: neutralize_gimbal_if_control_activated
 POSITION_GAIN = 1.2  # 1/s, final approach
 ACC_VERT = 3.0  # m/s^2
 LAND_FAST_SPEED = 1.0  # m/s above LAND_SLOW_ALT (landing from 30 m takes ~34 s in the capture)
@@ -126,6 +127,9 @@ class Vehicle:
         self.armed = False
         self.landed = True
         self.mode = FlightMode.HOLD
+        # Navigator::neutralize_gimbal_if_control_activated: HOLD or RTL in the air put the gimbal to
+        # neutral GIMBAL_NEUTRAL_DELAY_S later (sim s), whatever the mode is by then
+        self.gimbal_neutral_at: float | None = None
         self.sp: Setpoint | None = None
         self.cruise_m_s: float | None = None
         self.seq_reached = -1
@@ -317,6 +321,7 @@ class Vehicle:
         self.camera.stop()
         self.camera.image_index = 0
         self.gimbal.neutral()
+        self.gimbal_neutral_at = None
         self.mode = FlightMode.HOLD
         self.seq_reached = -1
 
@@ -350,14 +355,14 @@ class Vehicle:
         if mode in (FlightMode.HOLD, FlightMode.POSCTL):
             self._hold_here()
             if mode == FlightMode.HOLD:
-                self.gimbal.neutral()
+                self._neutral_gimbal_soon()
             self.camera.paused = True
         elif mode == FlightMode.MISSION:
             if self.armed:
                 self.camera.paused = False
                 self.runner.activate(self)
         elif mode == FlightMode.RTL:
-            self.gimbal.neutral()
+            self._neutral_gimbal_soon()
             self.camera.paused = True
             self._start_rtl()
         elif mode == FlightMode.LAND:
@@ -365,6 +370,16 @@ class Vehicle:
             self.land_point = (self.n, self.e)
         elif mode == FlightMode.TAKEOFF:
             self.takeoff_point = (self.n, self.e)
+
+    def _neutral_gimbal_soon(self) -> None:
+        """PX4 (MissionBase::on_inactivation, RTL): in the air the gimbal goes to neutral 250 ms
+        later, by a timer nothing cancels: a mission started again within it (pause, upload, start:
+        116 ms on PX4 SITL) replays its gimbal first and then loses it to neutral (roof-p015 shot at
+        0 deg pitch, planned -90). On the ground at once."""
+        if self.landed:
+            self.gimbal.neutral()
+        elif self.gimbal_neutral_at is None:
+            self.gimbal_neutral_at = self.t + GIMBAL_NEUTRAL_DELAY_S
 
     def _hold_here(self) -> None:
         """Hold at the stopping point ahead of the current velocity."""
@@ -459,6 +474,10 @@ class Vehicle:
 
     def _substep(self, dt: float) -> None:
         self.t += dt
+        if self.gimbal_neutral_at is not None and self.t > self.gimbal_neutral_at:
+            self.gimbal_neutral_at = None
+            self.gimbal.neutral()
+            self.truth("gimbal_neutral", mode=self.mode.label)
         self.drift.step(dt)
         self.gust_ne = self.gusts.step(dt)
         swapped = self.battery.step(dt, self.armed, self.landed)

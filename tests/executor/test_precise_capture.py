@@ -77,3 +77,43 @@ async def test_the_wait_at_a_corner_photo_ends_before_px4s_hold_does(tmp_path: P
         tagged = journal.geotagged_ids()
     assert tagged == {"L0-P00", "L0-P01"}
     assert why == {"L0-P00": "hold over", "L0-P01": "hold over"}, why  # the executor's own shots
+
+
+@run_async
+async def test_a_reapproach_keeps_a_nadir_photos_gimbal(tmp_path: Path) -> None:
+    """PX4 SITL (roof-p015): a re-approach paused, uploaded and started again within 116 ms; PX4's
+    gimbal-neutral timer (250 ms from the pause, never cancelled) went off after the new mission had
+    replayed the -90 deg pitch, and the photo was taken at 0 deg and refused. A pose never met makes
+    the only photo (nadir) wait out its hold and re-approach once: its capture must have the planned
+    pitch at once (no refusal, no retake, one capture)."""
+    survey = make_survey(levels=(6.0,), per_side=1, flight_time_s=400.0, gimbal_pitch_deg=-90.0)
+    mission = survey.missions[0]
+    survey = survey.model_copy(update={"missions": [mission.model_copy(update={"items": mission.items[:1]})]})
+    survey_file = tmp_path / "survey.json"
+    survey_file.write_text(survey.model_dump_json(indent=1), encoding="utf-8")
+    run_dir = tmp_path / "run"
+    never = PoseTolerance(position_m=0.0, settled_m=0.0, widest_m=0.0, reapproaches=1)
+    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg, survey.takeoff.altitude_amsl_m)
+    # At 1x with no refused start after an upload: pause to start about as fast as on PX4 SITL
+    with running_simulator(
+        home=home, speed=1.0, battery_s=survey.drone.flight_time_s, sysid=2, upload_window_s=0
+    ) as sim:
+        summary = await run_survey(
+            survey_file,
+            sim.connection_url,
+            run_dir,
+            auto_continue=True,
+            console=False,
+            precise_capture=True,
+            options=FlightOptions(precise_capture=True, pose=never),
+        )
+        truth = sim.truth()
+    with Journal.open(run_dir) as journal:
+        refused = journal.events("capture_refused")
+        assert refused == [], refused  # without the wait: "gimbal pitch 0 deg, planned -90 deg"
+        assert len(journal.events("reapproach")) == 1
+        assert journal.events("retake") == []
+    assert summary.complete
+    captures = [r for r in truth if r["event"] == "capture"]
+    assert len(captures) == 1, captures
+    assert abs(captures[0]["gimbal_pitch"] - -90.0) <= 2.0, captures[0]
