@@ -303,6 +303,40 @@ def test_pause_puts_gimbal_to_neutral_and_resume_retriggers_the_photo() -> None:
     assert 0.9 < shots[1].t_s - shots[0].t_s < 2.0
 
 
+def test_a_mission_started_within_250_ms_of_a_pause_loses_its_gimbal_to_neutral() -> None:
+    """PX4 SITL (roof-p015): the pause arms the navigator's 250 ms gimbal-neutral timer and nothing
+    cancels it, so a mission started again at once replays its -45 deg and then goes neutral; a start
+    after the timer keeps the replayed pitch."""
+    v, _ = make_vehicle()
+    items = [wp(0, 0, 0, 15), cmd(0, 1001, -2, -2), cmd(0, 1000, -45, 0, NAN, NAN, x=12), wp(0, 15, 0, 15, hold=30)]
+    start_mission(v, items)
+    run(v, 200, until=lambda: v.store.current == 3 and abs(v.n - 15) < 0.5)
+    v.set_mode(FlightMode.HOLD)
+    run(v, 0.1)
+    v.set_mode(FlightMode.MISSION)
+    run(v, 0.05)
+    assert v.gimbal.target_pitch_deg == -45.0  # replayed
+    run(v, 1.0)
+    assert v.gimbal.target_pitch_deg == pytest.approx(0.0)  # and lost to the timer
+    v.set_mode(FlightMode.HOLD)
+    run(v, 0.5)
+    v.set_mode(FlightMode.MISSION)
+    run(v, 1.0)
+    assert v.gimbal.target_pitch_deg == -45.0
+
+
+def test_setting_the_current_item_again_does_not_restart_its_hold() -> None:
+    """PX4 (MissionBase::checkMissionDataChanged): MISSION_SET_CURRENT naming the item already
+    current changes nothing, the hold under way goes on."""
+    v, _ = make_vehicle()
+    start_mission(v, [wp(0, 0, 0, 15), wp(0, 10, 0, 15, hold=6.0), wp(0, 20, 0, 15)])
+    run(v, 200, until=lambda: v.store.current == 1 and v.runner.phase == "hold")
+    held = run(v, 3.0)
+    v.runner.set_current(v, 1)
+    left = run(v, 10.0, until=lambda: v.store.current == 2)
+    assert held + left == pytest.approx(6.0, abs=0.25)
+
+
 def test_restart_on_the_ground_goes_back_to_the_previous_position_item() -> None:
     v, events = make_vehicle()
     items = [
