@@ -320,7 +320,8 @@ class CaptureGate:
             return None
         heading = planned_heading.get(slot.waypoint_seq)
         base = self.amsl_base_m
-        if slot.waypoint_seq not in self.waits and not self._hold_begun(snap, slot, heading, now_s, vehicle_s):
+        seq = slot.waypoint_seq
+        if seq not in self.waits and not self._hold_begun(snap, slot, heading, now_s, vehicle_s):
             return None  # still on the way
         waited = vehicle_s - self.waits[slot.waypoint_seq]
         tol = self.tolerance

@@ -308,7 +308,12 @@ def test_a_mission_started_within_250_ms_of_a_pause_loses_its_gimbal_to_neutral(
     cancels it, so a mission started again at once replays its -45 deg and then goes neutral; a start
     after the timer keeps the replayed pitch."""
     v, _ = make_vehicle()
-    items = [wp(0, 0, 0, 15), cmd(0, 1001, -2, -2), cmd(0, 1000, -45, 0, NAN, NAN, x=12), wp(0, 15, 0, 15, hold=30)]
+    items = [
+        wp(0, 0, 0, 15),
+        cmd(0, 1001, -2, -2),
+        cmd(0, 1000, -45, 0, NAN, NAN, x=12),
+        wp(0, 15, 0, 15, hold=30),
+    ]
     start_mission(v, items)
     run(v, 200, until=lambda: v.store.current == 3 and abs(v.n - 15) < 0.5)
     v.set_mode(FlightMode.HOLD)
