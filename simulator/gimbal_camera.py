@@ -3,7 +3,7 @@
 Gimbal (``src/modules/gimbal``): DO_GIMBAL_MANAGER_PITCHYAW is obeyed only from the component
 that holds primary control, taken with DO_GIMBAL_MANAGER_CONFIGURE (-2 = the autopilot itself,
 -3 = release, -1 = leave); DO_MOUNT_CONTROL always applies. HOLD and RTL release control and put
-the gimbal back to neutral. The gimbal slews towards its setpoint at a finite rate.
+the gimbal back to neutral (in the air 250 ms later: simulator.vehicle, GIMBAL_NEUTRAL_DELAY_S). The gimbal slews towards its setpoint at a finite rate.
 
 Camera (``src/drivers/camera_trigger``, TRIG_INTERFACE=3 MAVLink): each shot increments the image
 index and is reported by CAMERA_TRIGGER and CAMERA_IMAGE_CAPTURED with the true pose at the moment
