@@ -12,6 +12,7 @@ wall-01-p007 itself, wherever the gusts had put the vehicle (0.58 m off).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from executor_fixtures import make_survey, run_async
 
@@ -19,6 +20,7 @@ from executor import run_survey
 from executor.flight import FlightOptions
 from executor.journal import Journal
 from executor.precision import PoseTolerance
+from executor.survey_run import RunSummary
 from missions.model import Survey
 from simulator.testing import running_simulator
 
@@ -37,6 +39,30 @@ def corner_survey() -> Survey:
     return survey.model_copy(update={"missions": [mission.model_copy(update={"items": [first, corner]})]})
 
 
+async def _fly_never_at_pose(
+    survey: Survey, tmp_path: Path, *, reapproaches: int, **sim: object
+) -> tuple[RunSummary, list[dict[str, Any]], Path]:
+    """Fly ``survey`` with precise capture and a pose tolerance no vehicle meets, so every photo
+    waits out its hold (and re-approaches ``reapproaches`` times): (summary, simulator truth, run dir)."""
+    survey_file = tmp_path / "survey.json"
+    survey_file.write_text(survey.model_dump_json(indent=1), encoding="utf-8")
+    run_dir = tmp_path / "run"
+    never = PoseTolerance(position_m=0.0, settled_m=0.0, widest_m=0.0, reapproaches=reapproaches)
+    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg, survey.takeoff.altitude_amsl_m)
+    with running_simulator(home=home, battery_s=survey.drone.flight_time_s, sysid=2, **sim) as running:
+        summary = await run_survey(
+            survey_file,
+            running.connection_url,
+            run_dir,
+            auto_continue=True,
+            console=False,
+            precise_capture=True,
+            options=FlightOptions(precise_capture=True, pose=never),
+        )
+        truth = running.truth()
+    return summary, truth, run_dir
+
+
 @run_async
 async def test_the_wait_at_a_corner_photo_ends_before_px4s_hold_does(tmp_path: Path) -> None:
     """The jump past the first photo's capture item is seen LATE_S late (its MISSION_CURRENT held
@@ -45,28 +71,9 @@ async def test_the_wait_at_a_corner_photo_ends_before_px4s_hold_does(tmp_path: P
     executor must still shoot the corner photo itself ("hold over"), before PX4's hold ends and it
     shoots by itself; one capture per photo."""
     survey = corner_survey()
-    survey_file = tmp_path / "survey.json"
-    survey_file.write_text(survey.model_dump_json(indent=1), encoding="utf-8")
-    run_dir = tmp_path / "run"
-    never = PoseTolerance(position_m=0.0, settled_m=0.0, widest_m=0.0, reapproaches=0)
-    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg, survey.takeoff.altitude_amsl_m)
-    with running_simulator(
-        home=home,
-        speed=SPEED,
-        battery_s=survey.drone.flight_time_s,
-        sysid=2,
-        faults=[f"late_current:seconds={LATE_S},count=1"],
-    ) as sim:
-        summary = await run_survey(
-            survey_file,
-            sim.connection_url,
-            run_dir,
-            auto_continue=True,
-            console=False,
-            precise_capture=True,
-            options=FlightOptions(precise_capture=True, pose=never),
-        )
-        truth = sim.truth()
+    summary, truth, run_dir = await _fly_never_at_pose(
+        survey, tmp_path, reapproaches=0, speed=SPEED, faults=[f"late_current:seconds={LATE_S},count=1"]
+    )
     assert summary.complete
     late = [r for r in truth if r["event"] == "fault" and r.get("kind") == "late_current"]
     assert len(late) == 1, "the jump past the first capture item was not made late"
@@ -89,25 +96,8 @@ async def test_a_reapproach_keeps_a_nadir_photos_gimbal(tmp_path: Path) -> None:
     survey = make_survey(levels=(6.0,), per_side=1, flight_time_s=400.0, gimbal_pitch_deg=-90.0)
     mission = survey.missions[0]
     survey = survey.model_copy(update={"missions": [mission.model_copy(update={"items": mission.items[:1]})]})
-    survey_file = tmp_path / "survey.json"
-    survey_file.write_text(survey.model_dump_json(indent=1), encoding="utf-8")
-    run_dir = tmp_path / "run"
-    never = PoseTolerance(position_m=0.0, settled_m=0.0, widest_m=0.0, reapproaches=1)
-    home = (survey.takeoff.latitude_deg, survey.takeoff.longitude_deg, survey.takeoff.altitude_amsl_m)
     # At 1x with no refused start after an upload: pause to start about as fast as on PX4 SITL
-    with running_simulator(
-        home=home, speed=1.0, battery_s=survey.drone.flight_time_s, sysid=2, upload_window_s=0
-    ) as sim:
-        summary = await run_survey(
-            survey_file,
-            sim.connection_url,
-            run_dir,
-            auto_continue=True,
-            console=False,
-            precise_capture=True,
-            options=FlightOptions(precise_capture=True, pose=never),
-        )
-        truth = sim.truth()
+    summary, truth, run_dir = await _fly_never_at_pose(survey, tmp_path, reapproaches=1, speed=1.0, upload_window_s=0)
     with Journal.open(run_dir) as journal:
         refused = journal.events("capture_refused")
         assert refused == [], refused  # without the wait: "gimbal pitch 0 deg, planned -90 deg"

@@ -26,6 +26,16 @@ NAN = float("nan")
 
 
 # -- helpers -----------------------------------------------------------------------------------------
+def sim_vehicle(**kwargs: object) -> tuple[Vehicle, EventQueue]:
+    """A vehicle on the ground at HOME with default parameters; ``kwargs`` go to Vehicle (wind, noise, seed)."""
+    table = ParamTable()
+    events = EventQueue()
+    v = Vehicle(
+        params=table, battery=Battery(table), store=MissionStore(), events=events, home=HOME, ready_s=0.0, **kwargs
+    )  # type: ignore[arg-type]
+    return v, events
+
+
 def make_vehicle(**params: float) -> tuple[Vehicle, EventQueue]:
     table = ParamTable(params)
     events = EventQueue()
@@ -431,18 +441,7 @@ def test_a_waypoint_passed_outside_a_small_radius_is_never_reached_and_the_vehic
     radius_m: float, runs_away: bool
 ) -> None:
     """Run 3: with a 0.5 m radius PX4 overshot, then crept on along the previous->target line."""
-    table = ParamTable()
-    events = EventQueue()
-    v = Vehicle(
-        params=table,
-        battery=Battery(table),
-        store=MissionStore(),
-        events=events,
-        home=HOME,
-        ready_s=0.0,
-        wind_ne=(5.0, 0.0),
-        seed=1,
-    )
+    v, events = sim_vehicle(wind_ne=(5.0, 0.0), seed=1)
     start_mission(v, [wp(0, 0, 0, 10), wp(0, 20, 0, 10, radius=radius_m), wp(0, 20, 20, 10)])
     run(v, 240, until=lambda: v.store.current >= 2)
     if runs_away:
@@ -519,16 +518,7 @@ def test_emergency_during_the_hold_delay_lands_in_place_as_in_the_capture() -> N
 
 
 def test_wind_pushes_the_vehicle_but_the_mission_still_completes() -> None:
-    table = ParamTable()
-    v = Vehicle(
-        params=table,
-        battery=Battery(table),
-        store=MissionStore(),
-        events=EventQueue(),
-        home=HOME,
-        ready_s=0.0,
-        wind_ne=(0.0, 6.0),
-    )
+    v, _ = sim_vehicle(wind_ne=(0.0, 6.0))
     start_mission(v, [wp(0, 0, 0, 10), wp(0, 30, 0, 10, hold=20.0), wp(0, 30, 30, 10)])
     run(v, 200, until=lambda: v.store.current == 1 and v.runner.phase == "hold")
     run(v, 10)
@@ -541,17 +531,7 @@ def test_wind_pushes_the_vehicle_but_the_mission_still_completes() -> None:
 def test_gps_noise_is_a_slow_drift_of_about_its_size_not_white_noise() -> None:
     """Real EKF position error wanders by a metre or two over tens of seconds; consecutive reports
     agree closely (white noise per sample made neighbours disagree by metres)."""
-    table = ParamTable()
-    v = Vehicle(
-        params=table,
-        battery=Battery(table),
-        store=MissionStore(),
-        events=EventQueue(),
-        home=HOME,
-        ready_s=0.0,
-        gps_noise_m=2.0,
-        seed=7,
-    )
+    v, _ = sim_vehicle(gps_noise_m=2.0, seed=7)
     errors = []
     for _ in range(3000):
         v.step(2.0)
@@ -573,18 +553,7 @@ def test_gps_noise_is_a_slow_drift_of_about_its_size_not_white_noise() -> None:
 def test_the_vehicle_flies_its_estimate_so_the_truth_carries_the_drift() -> None:
     """PX4 navigates on the EKF's estimate: the reported capture position sits on the waypoint,
     the true one is off by the GNSS drift (the truth log says where the photo really was)."""
-    table = ParamTable()
-    events = EventQueue()
-    v = Vehicle(
-        params=table,
-        battery=Battery(table),
-        store=MissionStore(),
-        events=events,
-        home=HOME,
-        ready_s=0.0,
-        gps_noise_m=2.0,
-        seed=3,
-    )
+    v, events = sim_vehicle(gps_noise_m=2.0, seed=3)
     start_mission(
         v, [wp(0, 0, 0, 10), wp(0, 20, 0, 10, hold=2.0, radius=0.5), cmd(0, 2000, 0, 0, 1), wp(0, 20, 20, 10)]
     )

@@ -16,29 +16,11 @@ import random
 import statistics
 
 import pytest
-from test_sim_model import HOME, cmd, start_mission, truths, wp
+from test_sim_model import cmd, sim_vehicle, start_mission, truths, wp
 
-from simulator.battery import Battery
 from simulator.estimator import Estimator
-from simulator.events import Capture, EventQueue
-from simulator.mission import MissionStore
-from simulator.params import ParamTable
+from simulator.events import Capture
 from simulator.vehicle import Vehicle
-
-
-def vehicle(**kwargs: object) -> tuple[Vehicle, EventQueue]:
-    table = ParamTable()
-    events = EventQueue()
-    v = Vehicle(
-        params=table,
-        battery=Battery(table),
-        store=MissionStore(),
-        events=events,
-        home=HOME,
-        ready_s=0.0,
-        **kwargs,
-    )  # type: ignore[arg-type]
-    return v, events
 
 
 def fly(v: Vehicle, seconds: float, until: object, dt: float = 0.05) -> None:
@@ -51,7 +33,7 @@ def test_a_15_m_leg_into_a_hold_takes_as_long_as_on_px4() -> None:
     """run1_flightA: 15 m legs at MPC_XY_CRUISE 5 m/s from one held corner to the next took 6.3-7.5 s
     from MISSION_CURRENT to MISSION_ITEM_REACHED, peaking at 3.8-4.3 m/s and arriving at ~1 m/s. The
     old point mass (2 m/s^2 average, speed 1.2/s x distance) flew them in 4-5 s."""
-    v, _ = vehicle()
+    v, _ = sim_vehicle()
     start_mission(
         v, [wp(0, 0, 0, 20, hold=1.0, radius=1.0), wp(0, 0, 15, 20, hold=1.0, radius=1.0), wp(0, 15, 15, 20)]
     )
@@ -75,7 +57,7 @@ def test_a_waypoint_with_a_hold_is_overshot_as_on_px4() -> None:
     and item 17 was 0.31 m past it 1.5 s after entering (its hold then ended). So a photo waypoint is
     overshot by more than 0.3 m and the vehicle comes back to it afterwards: what precise capture's
     gate has to wait through (the old point mass stopped short of the waypoint)."""
-    v, _ = vehicle()
+    v, _ = sim_vehicle()
     start_mission(
         v, [wp(0, 0, 0, 20, hold=1.0, radius=1.0), wp(0, 15, 0, 20, hold=10.0, radius=1.0), wp(0, 15, -15, 20)]
     )
@@ -113,7 +95,7 @@ def test_photos_along_a_wall_are_taken_still_moving_and_as_far_apart_in_time_as_
     """PX4 SITL's box photos: taken when the 1 s hold inside the 2 m radius ended, 0.35-1.3 m short of
     the waypoint and still moving at 0.3-1.1 m/s, 2.2-3.6 s apart (2.5-3 m). The old model arrived
     0.5-0.7 m short and shot every 1.9-2.4 s."""
-    v, _ = vehicle()
+    v, _ = sim_vehicle()
     positions: list[tuple[float, float, float]] = []
     original = v.shoot
 
@@ -138,7 +120,7 @@ def test_the_heading_keeps_closing_on_the_plan_during_the_hold() -> None:
     MIS_YAW_ERR): a photo waypoint reached 70 deg before its heading, with a 3 s hold, is shot within
     4 deg of plan (PX4 SITL's box photos: max 3.5-4.0 deg). The old simulator started the hold once
     the heading was within MIS_YAW_ERR and froze it there: 12 deg off."""
-    v, events = vehicle()
+    v, events = sim_vehicle()
     start_mission(
         v,
         [
@@ -156,7 +138,7 @@ def test_the_heading_keeps_closing_on_the_plan_during_the_hold() -> None:
 def test_a_90_deg_turn_is_rate_and_acceleration_limited_like_px4() -> None:
     """MPC_YAWRAUTO_MAX 60 deg/s reached and braked at MPC_YAWRAUTO_ACC 20 deg/s^2 (HeadingSmoothing):
     a 90 deg turn takes 2 sqrt(90/20) = 4.2 s, not 90/45 = 2 s."""
-    v, _ = vehicle()
+    v, _ = sim_vehicle()
     start_mission(v, [wp(0, 0, 0, 10, hold=30.0, yaw=0.0)])
     fly(v, 60, lambda: v.runner.phase == "hold")
     v.reposition(None, None, None, 90.0, None)  # hold here, heading 90 (DO_REPOSITION)
@@ -168,7 +150,7 @@ def test_a_90_deg_turn_is_rate_and_acceleration_limited_like_px4() -> None:
 def test_the_hold_runs_from_the_position_and_ends_once_the_heading_is_also_in() -> None:
     """MissionBlock: the hold time starts when the position is reached; the item completes when it is
     over and the heading is within MIS_YAW_ERR, whichever comes last (not 'heading, then hold')."""
-    v, events = vehicle(seed=0)
+    v, events = sim_vehicle(seed=0)
     v.params.set("MPC_YAWRAUTO_MAX", 8.0)  # a slow turn: the heading comes in long after the position
     start_mission(
         v,
@@ -220,7 +202,7 @@ def test_the_vehicle_flies_the_sih_estimate_so_its_true_height_is_off_by_it() ->
     """PX4 flies EKF2's estimate: with the SIH estimator the reported AMSL altitude is off the true one
     by the estimate's vertical error at the shot, and CAMERA_IMAGE_CAPTURED's relative altitude is the
     true height over the ground (PX4: gpos.alt - terrain_alt from SIH's range finder)."""
-    v, events = vehicle(sih_noise=True, seed=11)
+    v, events = sim_vehicle(sih_noise=True, seed=11)
     errors: list[float] = []
     original = v.shoot
 
@@ -242,7 +224,7 @@ def test_the_sih_vehicle_bobs_in_height_as_px4_sitl_did_at_the_wall_photos() -> 
     0.7 m off the setpoint. With --sih-noise the simulator's vehicle is as unsteady; without, it holds
     its height to the centimetre."""
     for noisy in (True, False):
-        v, _ = vehicle(sih_noise=noisy, seed=2)
+        v, _ = sim_vehicle(sih_noise=noisy, seed=2)
         start_mission(v, [wp(0, 0, 0, 5, hold=1000.0)])
         fly(v, 120, lambda v=v: v.runner.phase == "hold")
         offsets = []
