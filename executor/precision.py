@@ -350,7 +350,6 @@ class CaptureGate:
         self.fired.add(slot.waypoint_seq)
         return Shot(slot, "pose", error, waited, ahead_s, dict(self.refused.get(slot.waypoint_seq, {})))
 
-
     def _hold_begun(
         self, snap: Snapshot, slot: PhotoSlot, heading: float | None, now_s: float, vehicle_s: float
     ) -> bool:
@@ -366,7 +365,7 @@ class CaptureGate:
             self.moved = None
         sample_s = vehicle_s - max(0.0, now_s - snap.position_t) * snap.clock_rate
         if pose_error(snap, slot, heading).horizontal_m > ARRIVED_M:
-            self.floors[seq] = max(self.floors[seq], min(sample_s, vehicle_s))
+            self.floors[seq] = max(self.floors[seq], sample_s)  # sample_s <= vehicle_s: the sample's age
             return False
         self.waits[seq] = min(self.floors[seq], vehicle_s)
         return True
