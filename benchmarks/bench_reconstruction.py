@@ -142,7 +142,7 @@ def measure_plan(
         poses,
         out,
         width_px=args.width,
-        settings=SfmSettings(seed=SFM_SEED),
+        settings=SfmSettings(seed=SFM_SEED, max_num_features=args.features),
         poses_from="bench",
         options=check_options(args.ideal, args.priors),
     )
@@ -297,6 +297,12 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--width", type=int, default=recon.DEFAULT_WIDTH_PX, help="rendered image width in px"
     )
+    parser.add_argument(
+        "--features",
+        type=int,
+        default=SfmSettings().max_num_features,
+        help="SIFT features kept per photo (ODM's default --min-num-features is 10000)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON object to this file")
     parser.add_argument("--markdown", type=Path, default=None, help="also write the table to this file")
@@ -352,12 +358,14 @@ def main(argv: list[str] | None = None) -> int:
             "sfm_seed": SFM_SEED,
             "check_seed": CHECK_SEED,
             "width_px": args.width,
+            "max_features": args.features,
             "ideal": args.ideal,
             "priors": args.priors,
             "thresholds_m": list(THRESHOLDS_M),
         }
         print(
             f"bench_reconstruction: seeds sfm={SFM_SEED} check={CHECK_SEED}; width {args.width} px; "
+            f"{args.features} features; "
             f"{'ideal' if args.ideal else 'realistic'} check; priors {', '.join(args.priors)}",
             file=sys.stderr,
             flush=True,
