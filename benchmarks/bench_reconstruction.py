@@ -25,6 +25,12 @@ priors only to pair and align): photos, flight time (one estimator for every pla
 completeness at 0.05 / 0.1 / 0.2 / 0.5 m for walls and roofs. The seeds are fixed and printed.
 With ``--json`` one JSON object is printed; ``--out`` writes it to a file (after every site);
 ``--from-json`` re-prints the table (and the pictures) of a saved run.
+
+Per site also the coverage of every plan (walls and roofs seen by >= 1 and >= 3 photos) against an
+independent bound (the share some >= 3 cameras kept ``min_clearance_m`` clear could see), both from
+the ground truth alone (``benchmarks/coverage_bound.py``): JSON ``coverage_bound`` per site and
+``coverage`` per plan, one line per site under the table. ``--coverage-only`` skips rendering and
+SfM and prints just these.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from baselines import Baseline, flight_time_s, nadir_survey, uniform_survey  # noqa: E402
+from coverage_bound import site_coverage  # noqa: E402
 from bench_planning import write_tower_site  # noqa: E402
 
 from missions.site import SiteGeometry, read_site  # noqa: E402
@@ -69,6 +76,7 @@ SITES: dict[str, Callable[[Path], Path]] = {
 }
 PLANS = ("archcapture", "coverage", "uniform", "nadir")
 PRIORS = ("mapper", "none")
+BOUND_KEY = "coverage_bound"  # per site in the JSON, beside the plans
 THRESHOLDS_M = (0.05, 0.1, 0.2, 0.5)  # UrbanScene3D-style completeness thresholds (issue 18)
 SFM_SEED = 0  # pycolmap's random seed
 CHECK_SEED = 0  # the check's seed: textures, execution error, GNSS error of the priors, sensor noise
@@ -159,10 +167,14 @@ def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     truth = load_truth(site)
     camera = geo.site.camera.to_camera()
     result: dict[str, Any] = {}
-    for plan, p in plan_poses(site, geo, tuple(args.plans)).items():
+    plans = plan_poses(site, geo, tuple(args.plans))
+    cover = site_coverage(site, {plan: p["poses"] for plan, p in plans.items()}, camera, truth)
+    for plan, p in plans.items():
         entry = {k: v for k, v in p.items() if k != "poses"} | {"photos": len(p["poses"])}
+        entry["coverage"] = cover["coverage"][plan]
         t0 = time.perf_counter()
-        entry |= measure_plan(truth, camera, p["poses"], args.keep / name / plan, args)
+        if not args.coverage_only:
+            entry |= measure_plan(truth, camera, p["poses"], args.keep / name / plan, args)
         print(
             f"  {name} {plan}: {len(p['poses'])} photos, {time.perf_counter() - t0:.0f} s",
             file=sys.stderr,
@@ -170,7 +182,40 @@ def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         )
         entry["positions"] = [[round(float(c), 2) for c in q.position] for q in p["poses"]]
         result[plan] = entry
+    result[BOUND_KEY] = cover["coverage_bound"]
     return result
+
+
+def _plans(site_result: dict[str, Any]) -> dict[str, Any]:
+    """A site's plan entries (the site's coverage bound sits beside them)."""
+    return {k: v for k, v in site_result.items() if k != BOUND_KEY}
+
+
+def coverage_lines(results: dict[str, Any]) -> str:
+    """Per site and plan: walls seen by >= 3 photos against the site's bound, and the gap (issue 18)."""
+    lines = []
+    for site, plans in results.items():
+        bound = plans.get(BOUND_KEY)
+        if bound is None:
+            continue
+        tag = " (crowded: DSM / mesh)" if bound.get("crowded") else ""
+        lines.append(
+            f"{site}{tag}: bound walls >= 1 / >= 3 {_pct(bound['wall_ge1'])} / {_pct(bound['wall_ge3'])} %, "
+            f"roofs >= 3 {_pct(bound['roof_ge3'])} % ({bound['samples_wall']} wall samples, "
+            f"{_pct(bound['wall_buried'])} % of them against a neighbour)"
+        )
+        for plan, e in _plans(plans).items():
+            c = e.get("coverage")
+            if c is None or c["wall_ge3"] is None or bound["wall_ge3"] is None:
+                continue
+            gap = 100 * (bound["wall_ge3"] - c["wall_ge3"])
+            lines.append(
+                f"  {site} plan {plan}: wall by >=3 = {_pct(c['wall_ge3'])} % "
+                f"(by any {_pct(c['wall_ge1'])} %), "
+                f"bound {_pct(bound['wall_ge3'])} %, gap {gap:.1f} pts (goal <= 3); "
+                f"roof by >=3 {_pct(c['roof_ge3'])} %"
+            )
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------- output
@@ -192,8 +237,8 @@ def table(results: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for site, plans in results.items():
-        for plan, e in plans.items():
-            for priors, r in e["runs"].items():
+        for plan, e in _plans(plans).items():
+            for priors, r in e.get("runs", {}).items():
                 sizes = ", ".join(map(str, r["model_sizes"][:6])) + (
                     ", ..." if len(r["model_sizes"]) > 6 else ""
                 )
@@ -213,7 +258,7 @@ def summary(results: dict[str, Any]) -> str:
     lines = []
     for site, plans in results.items():
         for ours in ("archcapture", "coverage"):
-            if ours in plans and "uniform" in plans:
+            if ours in plans and "uniform" in plans and "runs" in plans[ours] and "runs" in plans["uniform"]:
                 lines += _goals(site, ours, plans[ours], plans["uniform"])
     return "\n".join(lines)
 
@@ -254,7 +299,7 @@ def pictures(results: dict[str, Any], img: Path, sites_tmp: Path) -> list[Path]:
         for geom, grey in parts:
             for poly in getattr(geom, "geoms", [geom]):
                 top.fill(*np.asarray(poly.exterior.coords).T, color=grey, lw=0)
-        for plan, e in plans.items():
+        for plan, e in _plans(plans).items():
             xyz = np.asarray(e["positions"], dtype=float).reshape(-1, 3)
             top.scatter(xyz[:, 0], xyz[:, 1], s=4, color=colours.get(plan, "k"), label=f"{plan} ({len(xyz)})")
             side.scatter(xyz[:, 0], xyz[:, 2], s=4, color=colours.get(plan, "k"))
@@ -309,6 +354,11 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--img", type=Path, default=None, help="write one picture per site into this folder")
     parser.add_argument("--keep", type=Path, default=None, help="keep photos and models in this new folder")
     parser.add_argument("--from-json", type=Path, default=None, help="print the table of a saved run")
+    parser.add_argument(
+        "--coverage-only",
+        action="store_true",
+        help="no rendering or SfM: each plan's coverage against the site's bound (seconds to minutes a site)",
+    )
     return parser.parse_args(argv)
 
 
@@ -332,7 +382,9 @@ def _emit(results: dict[str, Any], meta: dict[str, Any], args: argparse.Namespac
     blob = {"meta": meta, "sites": results}
     if args.out is not None:
         args.out.write_text(json.dumps(blob, indent=1) + "\n", encoding="utf-8")
-    text = table(results) + "\n\n```\n" + summary(results) + "\n```"
+    text = table(results) + "\n\n```\n" + summary(results) + "\n" + coverage_lines(results) + "\n```"
+    if args.coverage_only:
+        text = coverage_lines(results)
     if args.markdown is not None:
         args.markdown.write_text(text + "\n", encoding="utf-8")
     if args.img is not None:
@@ -362,6 +414,7 @@ def main(argv: list[str] | None = None) -> int:
             "ideal": args.ideal,
             "priors": args.priors,
             "thresholds_m": list(THRESHOLDS_M),
+            "coverage_only": args.coverage_only,
         }
         print(
             f"bench_reconstruction: seeds sfm={SFM_SEED} check={CHECK_SEED}; width {args.width} px; "
