@@ -403,7 +403,8 @@ def site_coverage(
     inside = buried(scene, samples.points + RAY_OFFSET_M * samples.normals)
     t1 = time.perf_counter()
     coverage = {
-        name: coverage_shares(plan_views(scene, samples, poses, camera), samples) for name, poses in plans.items()
+        name: coverage_shares(plan_views(scene, samples, poses, camera), samples)
+        for name, poses in plans.items()
     }
     bound |= {
         "samples_wall": int((~samples.is_roof).sum()),

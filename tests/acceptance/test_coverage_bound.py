@@ -40,18 +40,20 @@ ROW = REPO / "examples/sites/denhaag-3dbag-row/site.yaml"
 SETBACK = REPO / "examples/sites/synthetic-setback/site.yaml"
 
 
-def _write_site(folder: Path, neighbours: bool) -> Path:
-    """The box, and (``neighbours``) the tall wall 3 m east of it and the block against its south face."""
+def _write_site(folder: Path, neighbours: bool, screen: bool = False) -> Path:
+    """The box, and (``neighbours``) the tall wall 3 m east of it and the block against its south
+    face, (``screen``) an 8 m wide, 40 m tall screen 4 m in front of its west face."""
     folder.mkdir(parents=True, exist_ok=True)
-    obstacles = (
-        [
+    obstacles = []
+    if neighbours:
+        obstacles += [
             poly(rect(13.0, -15.0, 13.5, 25.0), name="wall", height=40.0),
             poly(rect(-5.0, -8.0, 15.0, 0.0), name="block", height=12.0),
         ]
-        if neighbours
-        else []
-    )
-    (folder / "building.geojson").write_text(json.dumps(fc([poly(rect(0, 0, 10, 10), name="box", height=10.0)])))
+    if screen:
+        obstacles.append(poly(rect(-5.0, 1.0, -4.0, 9.0), name="screen", height=40.0))
+    box = poly(rect(0, 0, 10, 10), name="box", height=10.0)
+    (folder / "building.geojson").write_text(json.dumps(fc([box])))
     (folder / "obstacles.geojson").write_text(json.dumps(fc(obstacles)))
     (folder / "site.yaml").write_text(
         f"name: {folder.name}\n"
@@ -103,6 +105,27 @@ def test_the_hidden_face_loses_what_the_geometry_hides(gap_site: Path, tmp_path:
     assert (views[faces["east"]] >= 3).mean() <= 1.0 - hidden.sum() / faces["east"].sum()
 
 
+def test_views_far_off_the_normal_count(tmp_path: Path) -> None:
+    """Behind an 8 m screen 4 m in front of it, the west face's middle is seen only from more than
+    ~50 deg off its normal (the screen covers +-45 deg, and the cameras keep 2 m from its edges):
+    the fan reaches out to 70 deg, so the face is still seen everywhere by >= 3 cameras."""
+    samples, views = _bound(_write_site(tmp_path / "screen", neighbours=False, screen=True))
+    west = _faces(samples)["west"]
+    behind = west & (np.abs(samples.points[:, 1] - 5.0) <= 0.5) & (samples.points[:, 2] <= 9.0)
+    assert behind.sum() > 10
+    assert (views[west] >= 3).all()
+
+
+def test_the_fan_is_wide_and_its_directions_are_different_cameras() -> None:
+    f = cb.fan()
+    assert np.allclose(np.linalg.norm(f, axis=1), 1.0)
+    tilt = np.degrees(np.arccos(f[:, 2]))
+    assert tilt.max() <= cb.MAX_INCIDENCE_DEG + 1e-9 and tilt.max() >= cb.MAX_INCIDENCE_DEG - cb.FAN_STEP_DEG
+    cos = f @ f.T
+    np.fill_diagonal(cos, -1.0)
+    assert np.degrees(np.arccos(cos.max())) >= cb.MIN_SEPARATION_DEG
+
+
 def test_a_camera_inside_min_clearance_does_not_count(gap_site: Path) -> None:
     truth = load_truth(gap_site)
     settings = cb.site_settings(gap_site)
@@ -142,8 +165,9 @@ def test_a_one_sided_plan_covers_that_side_only(gap_site: Path) -> None:
 
 
 def _ring(site: Path, out_m: float, heights: tuple[float, ...]) -> list[PhotoPose]:
-    """Photos on a circle ``out_m`` past the building's bounding-box corners, each facing the centre, 10 deg down, those
-    that keep the site's min clearance (``baselines.flyable``: the bound is for flyable plans)."""
+    """Photos on a circle ``out_m`` past the building's bounding-box corners, each facing the
+    centre, 10 deg down; only those that keep the site's min clearance (``baselines.flyable``):
+    the bound is for flyable plans."""
     truth = load_truth(site)
     centre = truth.building_bounds.mean(axis=0)
     radius_m = float(np.hypot(*np.diff(truth.building_bounds[:, :2], axis=0)[0]) / 2 + out_m)
