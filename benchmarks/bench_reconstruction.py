@@ -169,6 +169,12 @@ def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     result: dict[str, Any] = {}
     plans = plan_poses(site, geo, tuple(args.plans))
     cover = site_coverage(site, {plan: p["poses"] for plan, p in plans.items()}, camera, truth)
+    bound = cover["coverage_bound"]
+    print(
+        f"  {name} coverage: bound {bound['seconds']:.0f} s, plans {bound['plans_seconds']:.0f} s",
+        file=sys.stderr,
+        flush=True,
+    )
     for plan, p in plans.items():
         entry = {k: v for k, v in p.items() if k != "poses"} | {"photos": len(p["poses"])}
         entry["coverage"] = cover["coverage"][plan]
