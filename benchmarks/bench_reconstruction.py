@@ -389,7 +389,7 @@ def _emit(results: dict[str, Any], meta: dict[str, Any], args: argparse.Namespac
     if args.out is not None:
         args.out.write_text(json.dumps(blob, indent=1) + "\n", encoding="utf-8")
     text = table(results) + "\n\n```\n" + summary(results) + "\n" + coverage_lines(results) + "\n```"
-    if args.coverage_only:
+    if args.coverage_only or meta.get("coverage_only"):
         text = coverage_lines(results)
     if args.markdown is not None:
         args.markdown.write_text(text + "\n", encoding="utf-8")

@@ -198,3 +198,10 @@ def test_no_plan_beats_the_bound(site: Path | str, gap_site: Path) -> None:
         for key in ("wall_ge1", "wall_ge3", "roof_ge1", "roof_ge3"):
             assert c[key] <= bound[key], (name, key, c[key], bound[key])
     assert max(c["wall_ge3"] for c in out["coverage"].values()) > 0.2  # the plans see something
+    # sample by sample too: no sample a plan sees by >= 3 (>= 1) lacks 3 (1) bound witnesses
+    samples = cb.bound_samples(truth)
+    scene = cb.scan_scene(truth, cb.site_settings(path))
+    witnesses = cb.bound_views(scene, samples)
+    for poses in plans.values():
+        seen = cb.plan_views(scene, samples, poses, geo.site.camera.to_camera())
+        assert not ((seen >= 3) & (witnesses < 3)).any() and not ((seen >= 1) & (witnesses < 1)).any()
