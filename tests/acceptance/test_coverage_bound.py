@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
@@ -205,3 +206,17 @@ def test_no_plan_beats_the_bound(site: Path | str, gap_site: Path) -> None:
     for poses in plans.values():
         seen = cb.plan_views(scene, samples, poses, geo.site.camera.to_camera())
         assert not ((seen >= 3) & (witnesses < 3)).any() and not ((seen >= 1) & (witnesses < 1)).any()
+
+
+def test_the_bound_imports_nothing_of_the_planner() -> None:
+    """Beyond what the ground truth brings in itself (its DSM smear width), no planning module loads."""
+    code = (
+        "import sys; sys.path.insert(0, 'benchmarks'); import reconstruction.render, reconstruction.truth; "
+        "before = {m for m in sys.modules if m.split('.')[0] == 'planning'}; "
+        "import coverage_bound; from missions.site import read_site; "
+        f"camera = read_site({str(ROW)!r}).site.camera.to_camera(); "
+        f"coverage_bound.site_coverage({str(ROW)!r}, {{'ring': []}}, camera); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'planning' and m not in before))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
