@@ -17,9 +17,9 @@ bound.
 
 from __future__ import annotations
 
+import ast
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
@@ -209,14 +209,10 @@ def test_no_plan_beats_the_bound(site: Path | str, gap_site: Path) -> None:
 
 
 def test_the_bound_imports_nothing_of_the_planner() -> None:
-    """Beyond what the ground truth brings in itself (its DSM smear width), no planning module loads."""
-    code = (
-        "import sys; sys.path.insert(0, 'benchmarks'); import reconstruction.render, reconstruction.truth; "
-        "before = {m for m in sys.modules if m.split('.')[0] == 'planning'}; "
-        "import coverage_bound; from missions.site import read_site; "
-        f"camera = read_site({str(ROW)!r}).site.camera.to_camera(); "
-        f"coverage_bound.site_coverage({str(ROW)!r}, {{'ring': []}}, camera); "
-        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'planning' and m not in before))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]", out.stdout
+    """coverage_bound imports no planning module itself (the ground truth's loader needs the DSM's
+    smear width from planning.sitemodel, and importing any planning module loads the package
+    whole, so a sys.modules check would prove nothing)."""
+    tree = ast.parse((REPO / "benchmarks" / "coverage_bound.py").read_text(encoding="utf-8"))
+    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    assert names and not [m for m in names if m.split(".")[0] == "planning"], names
