@@ -150,8 +150,9 @@ def band_layers(
     step = max(2.0 * r * tan_v * (1.0 - overlap), 0.25)
     a_min = layer_floor_m(scene) if lo < scene.base_m + 0.5 else lo + vertical_clearance_m(scene) + 0.5
     row = min(plan.patch_size_m, hi - lo) / 2.0
+    top = _walls_top_m(scene, lo, hi, row)
     first = max(lo + half_eff, a_min)
-    last = hi - half_eff
+    last = top - half_eff
     if last - first < 0.5 * step:  # one layer reaches both ends
         alts = [max(a_min, 0.5 * (lo + hi))]
     else:
@@ -161,17 +162,34 @@ def band_layers(
     out = []
     for i, alt in enumerate(alts):
         resp_lo = lo + row if i == 0 else 0.5 * (alts[i - 1] + alt)
-        resp_hi = hi - row if i == len(alts) - 1 else 0.5 * (alts[i + 1] + alt)
+        resp_hi = top - row if i == len(alts) - 1 else 0.5 * (alts[i + 1] + alt)
         note = ""
         if alt > limit:
             note = f"layer for {lo:.1f}-{hi:.1f} m clamped from {alt:.1f} m to the {limit:.0f} m limit"
             alt = limit
-        centre = 0.5 * (resp_lo + resp_hi)
+        # the top layer under a bridge ring still frames the wall up to the band's top: the ring
+        # sees those rows only at 45 deg, and a frame tilted down to its own rows left 7-9 m of a
+        # 9 m box 78-89 % complete (docs/planning.md)
+        aim_hi = hi - row if i == len(alts) - 1 else resp_hi
+        centre = 0.5 * (resp_lo + aim_hi)
         pitch = _pitch_towards(alt, centre, r)
         eps = min(0.05, (hi - lo) / 4.0)
         slice_z = float(np.clip(alt, lo + eps, hi - eps))
         out.append(Layer(float(alt), slice_z, lo, hi, pitch, float(resp_lo), float(resp_hi), note))
     return dedupe(out, r)
+
+
+def _walls_top_m(scene: Scene, lo: float, hi: float, row: float) -> float:
+    """The top of the wall the band's level layers answer for: the band's top, or, in a plan for
+    reconstruction whose band has a bridge ring over its roof edge, ``BRIDGE_ROWS_M`` lower.
+
+    The bridge ring answers for those top rows (``bridge_layer``'s responsibility) with K views of
+    its own; level layers placed as if they had to frame them too came out two rings 2.6 m apart on
+    a 9 m wall, each seeing nearly the other's wall (docs/planning.md)."""
+    plan = scene.plan
+    if not (plan.for_reconstruction and plan.roof) or bridge_layer(scene, lo, hi) is None:
+        return hi
+    return max(hi - BRIDGE_ROWS_M, lo + 2.0 * row)
 
 
 def _pitch_towards(alt: float, target_z: float, distance_m: float) -> float:

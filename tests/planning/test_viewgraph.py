@@ -14,6 +14,7 @@ from scenes import box, make_scene, tree
 
 from missions.model import ItemKind, Mission, MissionKind, Survey
 from planning import plan_details
+from planning.altitudes import BRIDGE_ROWS_M, band_layers
 from planning.geometry import closed_arclength
 from planning.overlap import WINDOW_HEADING_DEG, window_spacing_m
 from planning.scene import load_scene
@@ -48,7 +49,7 @@ def test_consecutive_photos_of_a_layer_are_at_most_one_view_window_apart() -> No
         gaps = np.diff(np.concatenate([s, [s[0] + total]]))
         assert gaps.max() <= spacing + 2.0 * scene.plan.path_sampling_m + 1e-6, (mid, gaps.max(), spacing)  # type: ignore[attr-defined]
         checked += 1
-    assert checked >= 2
+    assert checked >= 1  # a 9 m box under a bridge ring has one level wall layer
 
 
 def test_every_wall_of_a_ring_gets_square_on_photos_one_window_apart() -> None:
@@ -76,7 +77,7 @@ def test_every_wall_of_a_ring_gets_square_on_photos_one_window_apart() -> None:
         gaps = np.diff(np.concatenate([square, [square[0] + total]]))
         assert gaps.max() <= spacing + 2.0 * scene.plan.path_sampling_m + 1e-6, (mid, gaps.max(), spacing)  # type: ignore[attr-defined]
         checked += 1
-    assert checked >= 2
+    assert checked >= 1  # a 9 m box under a bridge ring has one level wall layer
 
 
 def test_a_bridge_layer_looks_down_over_the_roof_edge() -> None:
@@ -85,6 +86,22 @@ def test_a_bridge_layer_looks_down_over_the_roof_edge() -> None:
     bridges = [m for m in survey.missions if m.kind is MissionKind.WALL and _pitch(m) <= -40.0]
     assert bridges, [_pitch(m) for m in survey.missions]
     assert all(m.altitude_m > 9.0 + scene.plan.min_clearance_m for m in bridges)  # type: ignore[attr-defined]
+
+
+def test_a_bridge_ring_takes_the_top_rows_so_a_9_m_wall_gets_one_level_ring() -> None:
+    """The bridge ring answers for the top ``BRIDGE_ROWS_M`` of its band, so the level layers are
+    placed for the wall below them: one ring on a 9 m box at d = 8 (8 m frames), where planned as
+    if no bridge ring flew they came out two rings 2.6 m apart. The one ring still frames the wall
+    up to the roof edge (gimbal level), since the bridge sees those rows only at 45 deg."""
+    with_bridge = band_layers(_box_with_roof(), 0.0, 9.0)  # type: ignore[arg-type]
+    without = band_layers(make_scene([(box(0, 0, 24, 14), 0.0, 9.0)], roof=False, for_reconstruction=True), 0.0, 9.0)
+    assert len(without) == 2
+    assert len(with_bridge) == 1
+    (ring,) = with_bridge
+    assert ring.resp_hi_m <= 9.0 - BRIDGE_ROWS_M + 1e-9
+    tan_v = math.tan(math.radians(make_scene([], roof=False).camera.vfov_deg) / 2.0)
+    frame_top = ring.altitude_m + 8.0 * math.tan(math.atan(tan_v) + math.radians(ring.gimbal_pitch_deg))
+    assert frame_top >= 9.0 - 1.0, (ring.altitude_m, ring.gimbal_pitch_deg, frame_top)
 
 
 def test_the_view_graph_joins_roof_and_walls_and_a_plan_without_bridges_splits() -> None:
