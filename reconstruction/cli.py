@@ -10,6 +10,7 @@ from missions.io import load_survey
 from reconstruction.pipeline import DEFAULT_WIDTH_PX, reconstruct_survey
 from reconstruction.realism import PRIOR_MODES, RTK_SIGMA_M, CheckOptions, ExecutionError, GnssError
 from reconstruction.report import MappingFigures, ReconstructionReport
+from reconstruction.sfm import SfmSettings
 from reconstruction.texture import TEXTURES
 
 __all__ = ["options_from_args", "register", "summary_lines"]
@@ -75,6 +76,7 @@ def _reconstruct(args: argparse.Namespace) -> int:
         survey_path=survey_path,
         run_dir=Path(args.run) if args.run else None,
         width_px=args.width,
+        settings=SfmSettings(max_num_features=args.features),
         options=options_from_args(args),
     )
     for note in report.notes:
@@ -87,6 +89,13 @@ def _width(text: str) -> int:
     value = int(text)
     if not 200 <= value <= 4000:
         raise argparse.ArgumentTypeError(f"{value} px is outside 200..4000")
+    return value
+
+
+def _features(text: str) -> int:
+    value = int(text)
+    if not 500 <= value <= 50000:
+        raise argparse.ArgumentTypeError(f"{value} features is outside 500..50000")
     return value
 
 
@@ -118,6 +127,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         type=_width,
         default=DEFAULT_WIDTH_PX,
         help=f"image width in px (default {DEFAULT_WIDTH_PX})",
+    )
+    parser.add_argument(
+        "--features",
+        type=_features,
+        default=SfmSettings().max_num_features,
+        help=f"SIFT features kept per photo (default {SfmSettings().max_num_features}; ODM keeps 10000: "
+        "with --width 1600 the check is a surveyor's pipeline, and slower)",
     )
     parser.add_argument(
         "--ideal",

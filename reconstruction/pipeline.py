@@ -246,6 +246,7 @@ def reconstruct_poses(
         photos=len(poses),
         image_width_px=intrinsics.width_px,
         image_height_px=intrinsics.height_px,
+        sift_features=sfm_settings.max_num_features,
         settings=RenderSettings(
             mode="ideal" if options.ideal else "realistic",
             true_poses=source,

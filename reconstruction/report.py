@@ -109,6 +109,7 @@ class ReconstructionReport(_Frozen):
     photos: int
     image_width_px: int
     image_height_px: int
+    sift_features: int = Field(description="SIFT features kept per photo (the pipeline's budget)")
     settings: RenderSettings
     sample_spacing_m: float
     results: list[MappingFigures] = Field(description="one per mapping (priors mapper / none)")

@@ -158,11 +158,13 @@ def test_a_uniform_ring_reconstructs_in_one_model_in_the_realistic_check(tmp_pat
 def test_a_broken_plan_fails_the_floor(tmp_path: Path) -> None:
     broken = plan(tmp_path, k=3)  # 6 photos round the box: 60 degrees between neighbours
     done = run_cli(
-        "reconstruct", broken, "-o", tmp_path / "rec-broken", "--width", str(RING_WIDTH_PX), "--json"
+        "reconstruct", broken, "-o", tmp_path / "rec-broken", "--width", str(RING_WIDTH_PX), "--json",
+        "--features", "3000",
     )
     assert done.returncode == 0, done.stderr[-3000:]
     bad = json.loads(done.stdout)
     assert bad["photos"] <= 8 and bad["settings"]["mode"] == "realistic"
+    assert bad["sift_features"] == 3000  # the budget asked for is the one SfM ran with
     walls = next(c["walls"] for c in bad["results"][0]["completeness"] if c["tolerance_m"] == 0.2)
     assert walls is None or walls < RING_WALL_FLOOR_02, bad
 
@@ -194,6 +196,12 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
 def test_width_out_of_range_is_refused(tmp_path: Path, width: int) -> None:
     done = run_cli("reconstruct", tmp_path / "s.json", "-o", tmp_path / "o", "--width", str(width))
     assert done.returncode == 2 and "outside" in done.stderr
+
+
+@pytest.mark.parametrize("features", ["10", "100000", "many"])
+def test_a_feature_budget_out_of_range_is_refused(tmp_path: Path, features: str) -> None:
+    done = run_cli("reconstruct", tmp_path / "s.json", "-o", tmp_path / "o", "--features", features)
+    assert done.returncode == 2 and "--features" in done.stderr and "Traceback" not in done.stderr
 
 
 def test_sunlight_shades_the_walls_by_their_angle_to_the_sun(tmp_path: Path) -> None:
