@@ -2,7 +2,7 @@
 
 Run: ``make bench-reconstruction`` or ``.venv/bin/python benchmarks/bench_reconstruction.py
 [--sites synthetic-box,...] [--plans archcapture,coverage,uniform,nadir] [--priors mapper,none] [--ideal]
-[--width 1200] [--json] [--out FILE.json] [--markdown FILE.md] [--img DIR] [--keep DIR]``.
+[--width 1600] [--features 10000] [--json] [--out FILE.json] [--markdown FILE.md] [--img DIR] [--keep DIR]``.
 
 For every site it renders the photos of each plan of the ground truth, reconstructs them with
 pycolmap and measures them with ``reconstruction.reconstruct_poses``, the code behind
@@ -78,6 +78,13 @@ PLANS = ("archcapture", "coverage", "uniform", "nadir")
 PRIORS = ("mapper", "none")
 BOUND_KEY = "coverage_bound"  # per site in the JSON, beside the plans
 THRESHOLDS_M = (0.05, 0.1, 0.2, 0.5)  # UrbanScene3D-style completeness thresholds (issue 18)
+# A surveyor's pipeline, not the quick check's: ODM's defaults keep 10000 SIFT features per photo
+# (--min-num-features) from photos halved to 2000-2700 px (--feature-quality high). At 800 px the
+# texture gave ~2600 features and ~200 triangulated points a photo (a real OpenSfM report: ~11000),
+# so that sparse completeness followed the photo count of a plan rather than where its photos
+# look (docs/reconstruction-benchmark.md, 2026-12-24 session 11).
+BENCH_WIDTH_PX = 1600
+BENCH_FEATURES = 10000
 SFM_SEED = 0  # pycolmap's random seed
 CHECK_SEED = 0  # the check's seed: textures, execution error, GNSS error of the priors, sensor noise
 
@@ -346,13 +353,13 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
         "--ideal", action="store_true", help="the ideal check (exact poses and priors, flat light)"
     )
     parser.add_argument(
-        "--width", type=int, default=recon.DEFAULT_WIDTH_PX, help="rendered image width in px"
+        "--width", type=int, default=BENCH_WIDTH_PX, help=f"rendered image width in px (default {BENCH_WIDTH_PX})"
     )
     parser.add_argument(
         "--features",
         type=int,
-        default=SfmSettings().max_num_features,
-        help="SIFT features kept per photo (ODM's default --min-num-features is 10000)",
+        default=BENCH_FEATURES,
+        help=f"SIFT features kept per photo (default {BENCH_FEATURES}, ODM's --min-num-features)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON object to this file")
