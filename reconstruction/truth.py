@@ -13,8 +13,9 @@ the ring between the walls and the zone's edge is closed by flat ground at the l
 mesh has round the zone, so the walls stand free and nothing hangs in front of them.
 
 Surface samples lie every ``SAMPLE_SPACING_M`` on each level's exterior walls and roof. A sample
-on a face that another part of the building covers (a party wall, the floor under a set-back
-storey) is dropped: no camera can see it and no reconstruction can reach it.
+on a face that another part of the building or a declared obstacle covers (the floor under a
+set-back storey, the party wall a terraced neighbour is built against) is dropped: no camera can
+see it and no reconstruction can reach it.
 """
 
 from __future__ import annotations
@@ -150,6 +151,18 @@ def _level_samples(parts: tuple[SitePart, ...], spacing_m: float) -> SurfaceSamp
     return SurfaceSamples(np.concatenate(points), np.concatenate(levels), np.concatenate(roofs))
 
 
+def _uncovered(samples: SurfaceSamples, obstacles: tuple[SitePart, ...]) -> SurfaceSamples:
+    """``samples`` without those an obstacle's solid covers: the party wall a terraced neighbour is
+    built against, which no camera can see and no reconstruction can reach.
+
+    Kept, they made 71 % of the Den Haag row's wall samples (2976 of 4192), so that no plan could
+    reach more than 29 % of its walls and the wall figures there said nothing about a plan."""
+    keep = np.ones(len(samples.points), bool)
+    for obstacle in obstacles:
+        keep &= ~_hidden_by(samples.points, obstacle)
+    return SurfaceSamples(samples.points[keep], samples.level[keep], samples.is_roof[keep])
+
+
 def _mesh_samples(mesh: trimesh.Trimesh, spacing_m: float) -> SurfaceSamples:
     """Samples of a building mesh: walls (near-vertical faces) and roofs (upward faces), one level."""
     count = max(1, int(mesh.area / spacing_m**2))
@@ -248,6 +261,7 @@ def load_truth(site_path: str | Path, *, spacing_m: float = SAMPLE_SPACING_M) ->
         names = ("building",)
     else:  # read_site refuses a site without either
         raise SiteError("the site has no building", source=str(site_path))
+    samples = _uncovered(samples, geo.obstacles)
     obstacles = tuple(_extrude(p) for p in geo.obstacles)
     surroundings = _surroundings(geo, _footprint(building, geo.building))
     everything = concatenate([building, *obstacles, *surroundings])

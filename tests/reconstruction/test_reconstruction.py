@@ -84,6 +84,45 @@ def test_samples_of_a_set_back_building_leave_out_the_covered_roof() -> None:
     assert int((samples.is_roof & (samples.level == 1)).sum()) == 24 * 24
 
 
+def test_samples_against_an_attached_neighbour_are_left_out() -> None:
+    """A terraced neighbour built against the east wall covers it: its samples go, the other three
+    walls and the roof keep theirs (Den Haag's row had 71 % of its wall samples on party walls)."""
+    from reconstruction.truth import _level_samples, _uncovered
+
+    house = SitePart(shapely.box(0, 0, 10, 10), 0.0, 6.0, "house")
+    neighbour = SitePart(shapely.box(10, 0, 18, 10), 0.0, 8.0, "neighbour")
+    apart = SitePart(shapely.box(13, 0, 18, 10), 0.0, 8.0, "three metres off")
+    samples = _level_samples((house,), 0.25)
+    kept = _uncovered(samples, (neighbour,))
+    wall = ~kept.is_roof
+    assert int(wall.sum()) == 3 * 40 * 24  # three 10 m walls of 40 x 24 samples
+    assert not np.any(wall & (kept.points[:, 0] > 9.9))
+    assert int(kept.is_roof.sum()) == int(samples.is_roof.sum())  # open to the sky: a taller neighbour hides none
+    assert len(_uncovered(samples, (apart,)).points) == len(samples.points)
+
+
+def test_the_truth_of_a_terraced_house_leaves_its_party_wall_out(tmp_path: Path) -> None:
+    """Through the site file: a neighbour declared as an obstacle against the box's east wall takes
+    that wall's samples out of the truth completeness is counted on, and no other."""
+    from reconstruction.truth import load_truth
+
+    site = write_site(tmp_path / "row", k=3)  # an 8 x 6 x 4 m box centred on the origin
+    alone = load_truth(site)
+    frame = LocalFrame(*ORIGIN)
+    xs, ys = [4.0, 12.0, 12.0, 4.0, 4.0], [-3.0, -3.0, 3.0, 3.0, -3.0]
+    lat, lon = frame.to_wgs84(xs, ys)
+    ring = [[float(b), float(a)] for a, b in zip(lat, lon, strict=True)]
+    feature = {"type": "Feature", "properties": {"height": 7.0}, "geometry": {"type": "Polygon", "coordinates": [ring]}}
+    (site.parent / "obstacles.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": [feature]}))
+    site.write_text(site.read_text(encoding="utf-8") + "obstacles: obstacles.geojson\n", encoding="utf-8")
+    row = load_truth(site)
+    wall_alone, wall_row = ~alone.samples.is_roof, ~row.samples.is_roof
+    east = alone.samples.points[:, 0] > 3.99
+    assert int((wall_alone & east).sum()) == 24 * 16  # 6 m x 4 m at 0.25 m
+    assert int(wall_row.sum()) == int(wall_alone.sum()) - 24 * 16
+    assert not np.any(wall_row & (row.samples.points[:, 0] > 3.99))
+
+
 def test_the_renderer_looks_where_the_pose_says(tmp_path: Path) -> None:
     """A camera south of the box facing north sees the wall in the middle; facing south, the sky above."""
     from reconstruction.render import PhotoPose, Renderer, intrinsics_for
