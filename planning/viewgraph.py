@@ -24,6 +24,7 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 import numpy.typing as npt
+import shapely
 from scipy import sparse
 
 from missions.model import ItemKind, MissionKind, Survey
@@ -31,13 +32,50 @@ from planning.evaluate import RANGE_FACTOR, CheckScene, Photo, check_scene, roof
 from planning.geometry import FloatArray
 from planning.scene import Scene
 
-__all__ = ["MAX_EDGE_ANGLE_DEG", "MIN_SHARED_SAMPLES", "ViewGraph", "survey_viewgraph", "write_viewgraph"]
+__all__ = [
+    "MAX_EDGE_ANGLE_DEG",
+    "MIN_SHARED_SAMPLES",
+    "Alone",
+    "ViewGraph",
+    "survey_viewgraph",
+    "write_viewgraph",
+]
 
 MAX_EDGE_ANGLE_DEG = 45.0  # most the view directions of a matched pair may differ
 MIN_SHARED_SAMPLES = 12  # 1 m surface samples two photos must both see (COLMAP wants >= 15 inliers,
 # a well-textured square metre gives several)
 MIN_SHARED_FRACTION = 0.2  # ... and this share of the samples the smaller of the two sees
 SMITH_TARGET = 3.0  # a sample with reconstructability below this is counted as weak
+
+
+@dataclass(frozen=True)
+class Alone:
+    """A photo predicted to register with no other (a model of its own), and the figures that say why.
+
+    ``partner`` is the photo sharing the most samples with it whose view direction is within
+    ``MAX_EDGE_ANGLE_DEG`` (-1 if none shares any); ``gap_m`` is its distance to the nearest
+    building or obstacle within ``min_clearance_m`` of its altitude, and ``room_m`` what the photos
+    added for matching keep (``min_clearance_m + gps_error_m``, ``wall_missions._gnss_roomy``)."""
+
+    index: int
+    seen: int  # surface samples it sees
+    partner: int
+    shared: int  # samples it and ``partner`` both see
+    gap_m: float
+    room_m: float
+
+    @property
+    def kind(self) -> str:
+        """Why, in a word: ``nothing`` (sees no sampled surface), ``sliver`` (fewer samples than a
+        match needs) or ``weak`` (enough samples, but no partner shares enough of them)."""
+        if self.seen == 0:
+            return "nothing"
+        return "sliver" if self.seen < MIN_SHARED_SAMPLES else "weak"
+
+    @property
+    def narrow(self) -> bool:
+        """In a gap too narrow for the photos the planner adds for matching."""
+        return self.gap_m < self.room_m
 
 
 @dataclass(frozen=True)
@@ -53,6 +91,8 @@ class ViewGraph:
     articulation: tuple[int, ...]
     reconstructability: FloatArray  # (S,) Smith et al.'s score per surface sample
     sample_centres: FloatArray  # (S, 3)
+    alone: tuple[Alone, ...] = ()  # every photo of a component of one, in photo order
+    roof: tuple[bool, ...] = ()  # per photo: of a roof mission
 
     def weak_share(self) -> float:
         """Share of the surface samples any photo sees whose reconstructability is below ``SMITH_TARGET``."""
@@ -163,7 +203,40 @@ def survey_viewgraph(survey: Survey, scene: Scene, *, check: CheckScene | None =
     art = tuple(sorted(nx.articulation_points(graph)))
     d_max = float(max(ranges.max(initial=1.0), 1.0))
     score = _smith(inc, positions, centres, normals, d_max) if photos else np.zeros(len(centres))
-    return ViewGraph(tuple(ids), tuple(missions), positions, tuple(edges), comps, bridges, art, score, centres)
+    singles = sorted(c[0] for c in comps if len(c) == 1)
+    turn_ok = dirs @ dirs.T >= cos_max if photos else np.zeros((0, 0), bool)
+    alone = _alone(scene, singles, inc, turn_ok, positions)
+    return ViewGraph(
+        tuple(ids), tuple(missions), positions, tuple(edges), comps, bridges, art, score, centres, alone, tuple(roof)
+    )
+
+
+def _alone(
+    scene: Scene, singles: list[int], inc: sparse.csr_matrix, turn_ok: npt.NDArray[np.bool_], positions: FloatArray
+) -> tuple[Alone, ...]:
+    """The figures behind each photo that matches nothing: what it sees, its best partner within
+    the turn a match allows, and the room around it (a narrow gap is where the planner may add no
+    photo for matching, so such a photo stays alone)."""
+    plan = scene.plan
+    room = plan.min_clearance_m + plan.gps_error_m
+    hazards: dict[float, object] = {}
+    out = []
+    for i in singles:
+        row = inc[i]
+        seen = int(row.sum())
+        shared = np.asarray((inc @ row.T).todense()).ravel()
+        shared[i] = 0
+        shared = np.where(turn_ok[i], shared, 0)
+        partner = int(np.argmax(shared)) if shared.max(initial=0) > 0 else -1
+        x, y, z = (float(v) for v in positions[i])
+        key = round(z, 1)
+        if key not in hazards:
+            hazards[key] = scene.site_model.hazards(z - plan.min_clearance_m, z + plan.min_clearance_m)
+        haz = hazards[key]
+        empty = haz.is_empty  # type: ignore[attr-defined]
+        gap = math.inf if empty else float(shapely.distance(shapely.Point(x, y), haz))
+        out.append(Alone(i, seen, partner, int(shared[partner]) if partner >= 0 else 0, gap, room))
+    return tuple(out)
 
 
 def write_viewgraph(graph: ViewGraph, path: Path) -> None:
@@ -204,7 +277,79 @@ def summary_lines(graph: ViewGraph, for_reconstruction: bool = True) -> list[str
     ]
     if len(graph.components) == 1 and not graph.bridges:
         lines.append("- one 2-edge-connected graph: no single lost pair of photos splits the model")
-    return [*lines, ""]
+    return [*lines, *alone_lines(graph), ""]
+
+
+MAX_ALONE_LINES = 12  # runs of lone photos named one by one; the rest are counted
+
+
+def alone_lines(graph: ViewGraph) -> list[str]:
+    """One line per run of photos predicted to register with no other (consecutive photos of one
+    mission alone for the same reason share a line), naming them and saying why, so that a
+    surveyor knows which photos will not join the model."""
+    if not graph.alone:
+        return []
+    runs: list[list[Alone]] = []
+    for a in graph.alone:
+        last = runs[-1][-1] if runs else None
+        if (
+            last is not None
+            and a.index == last.index + 1
+            and graph.missions[a.index] == graph.missions[last.index]
+            and (a.kind, a.narrow) == (last.kind, last.narrow)
+            and a.kind != "weak"
+        ):
+            runs[-1].append(a)
+        else:
+            runs.append([a])
+    out = [f"- photos predicted to register with no other (a model of one photo each): {len(graph.alone)}"]
+    out += [f"  - {_run_names(graph, run)}: {_why(graph, run)}" for run in runs[:MAX_ALONE_LINES]]
+    if len(runs) > MAX_ALONE_LINES:
+        rest = sum(len(r) for r in runs[MAX_ALONE_LINES:])
+        more = len(runs) - MAX_ALONE_LINES
+        out.append(f"  - and {rest} more in {more} runs (`viewgraph.json`'s one-photo components)")
+    return out
+
+
+def _run_names(graph: ViewGraph, run: list[Alone]) -> str:
+    first, last = run[0].index, run[-1].index
+    if first == last:
+        return f"{graph.ids[first]} at {_at(graph, first)}"
+    tail = graph.ids[last].rsplit("/", 1)[1]
+    return f"{graph.ids[first]}–{tail} ({len(run)} photos, {_at(graph, first)} to {_at(graph, last)})"
+
+
+def _span(values: list[float], fmt: str) -> str:
+    lo, hi = min(values), max(values)
+    return format(lo, fmt) if format(lo, fmt) == format(hi, fmt) else f"{format(lo, fmt)}–{format(hi, fmt)}"
+
+
+def _why(graph: ViewGraph, run: list[Alone]) -> str:
+    """The reason, with its figures (a span over a run)."""
+    a = run[0]
+    if a.kind == "nothing":
+        roof = bool(graph.roof) and graph.roof[a.index]
+        text = (
+            "looks down on no roof or wall (open ground or a courtyard; the prediction samples no ground)"
+            if roof
+            else "sees no wall or roof surface (its view is blocked, or faces past the building)"
+        )
+    elif a.kind == "sliver":
+        seen = _span([r.seen for r in run], ".0f")
+        text = f"sees only {seen} surface samples (a sliver; a match needs >= {MIN_SHARED_SAMPLES})"
+    elif a.partner < 0:
+        text = f"no photo within {MAX_EDGE_ANGLE_DEG:.0f} deg of its view sees any of its {a.seen} samples"
+    else:
+        text = (
+            f"its best partner {graph.ids[a.partner]} shares {a.shared} of its {a.seen} samples "
+            f"(a match needs >= {MIN_SHARED_SAMPLES} and >= {MIN_SHARED_FRACTION:.0%})"
+        )
+    if a.narrow:
+        text += (
+            f"; in a {_span([r.gap_m for r in run], '.1f')} m gap: no room for a matching neighbour "
+            f"(photos added for matching keep {a.room_m:.1f} m, min clearance + GNSS error)"
+        )
+    return text
 
 
 def _at(graph: ViewGraph, i: int) -> str:
