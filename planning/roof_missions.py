@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import shapely
+import shapely.affinity
 from shapely.geometry.base import BaseGeometry
 
 from missions.model import MissionKind
 from planning.altitudes import vertical_clearance_m
-from planning.boundary import roof_surfaces
+from planning.boundary import footprint_all, roof_surfaces
 from planning.freespace import tour_through
 from planning.geometry import FloatArray, closed_arclength
 from planning.layer_context import Timer, lazy_grid
@@ -60,6 +61,26 @@ def _roof_spots(surfaces: list[BaseGeometry], lines: RoofLines, k: int, bad: Bas
     return np.array(out).reshape(-1, 2)
 
 
+def _frames_reach(scene: Scene, lines: RoofLines, alt: float) -> np.ndarray:
+    """Which lawnmower photos frame any of the building: the photo's frame on the building's ground
+    (``building_base_m``, where the frustum is widest under the camera) meets its footprint.
+
+    A strip's line runs across its whole extent, so over a building of two wings it crossed the
+    open ground between them; a nadir photo there sees neither roof nor wall and matches nothing
+    (on Lasipalatsi 53 of the roof mission's 363 photos, most a model of its own in the predicted view
+    graph). One whose ground frame misses the footprint can see no part of the building at any
+    height, so dropping it loses no view; the drone still flies the line, only without the photo."""
+    across, along = scene.camera.footprint_m(max(alt - scene.site_model.building_base_m, 1.0))
+    frame = shapely.box(-along / 2.0, -across / 2.0, along / 2.0, across / 2.0)
+    target = footprint_all(scene)
+    keep = np.ones(len(lines.positions), bool)
+    for i, ((x, y), h) in enumerate(zip(lines.positions, lines.headings, strict=True)):
+        turned = shapely.affinity.rotate(frame, float(h), origin=(0, 0), use_radians=True)
+        placed = shapely.affinity.translate(turned, x, y)
+        keep[i] = placed.intersects(target)
+    return keep
+
+
 def roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResult], list[str]]:
     """One lawnmower mission per roof plan (``_roof_plans``): "roof", then "roof-2", ..."""
     results: list[MissionResult] = []
@@ -103,6 +124,11 @@ def _roof_mission(
     )
     if not keep.all():
         notes.append(f"{mid}: {int((~keep).sum())} photo positions dropped near obstacles")
+    framing = _frames_reach(scene, lines, alt)
+    if not framing.all():
+        left = int((keep & ~framing).sum())
+        notes.append(f"{mid}: {left} photos over open ground between roof parts left out (they frame no building)")
+        keep &= framing
     pos, head = lines.positions[keep], lines.headings[keep]
     spots = _roof_spots(surfaces if surfaces is not None else [area], lines, plan.k, bad)
     if len(spots):

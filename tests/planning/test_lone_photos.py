@@ -1,5 +1,6 @@
-"""Photos the predicted view graph leaves alone (issue 18): the report names every photo that is a
-model of its own and says why."""
+"""Photos the predicted view graph leaves alone (issue 18): the roof lines leave out the photos over
+open ground between roof parts, and the report names every photo that is still a model of its own
+and says why."""
 
 from __future__ import annotations
 
@@ -8,13 +9,20 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-from scenes import box, neighbour_scene
+from scenes import box, make_scene, neighbour_scene
 
-from missions.model import ItemKind, Survey
+from missions.model import ItemKind, MissionKind, Survey
 from planning import plan_details
 from planning.evaluate import check_scene, roof_patches_3d, sightings
 from planning.scene import load_scene
 from planning.viewgraph import MIN_SHARED_SAMPLES, _photos, _ranges, summary_lines, survey_viewgraph
+
+
+def _two_wings() -> object:
+    """Two 20 x 12 m wings of one 8 m building, 50 m of open ground between them: the roof
+    lawnmower's lines run along both."""
+    wings = shapely.union_all([box(0, 0, 20, 12), box(70, 0, 90, 12)])
+    return make_scene([(wings, 0.0, 8.0)], name="wings", roof=True, for_reconstruction=True)
 
 
 def _sees(survey: Survey, scene: object) -> list[int]:
@@ -27,6 +35,20 @@ def _sees(survey: Survey, scene: object) -> list[int]:
     ranges = _ranges(scene, photos, roof, rc[:, 2])  # type: ignore[arg-type]
     cam, _ = sightings(scene, photos, check.mesh, centres, normals, ranges)  # type: ignore[arg-type]
     return list(np.bincount(cam, minlength=len(photos)))
+
+
+def test_no_roof_photo_over_the_open_ground_between_two_wings() -> None:
+    """Every roof photo sees some roof or wall; the lines crossing the 50 m between the wings took
+    20 photos there that saw nothing, each a model of its own."""
+    scene = _two_wings()
+    survey = plan_details(scene).survey  # type: ignore[arg-type]
+    seen = _sees(survey, scene)
+    _, _, _, roof = _photos(survey)
+    blind = [i for i, (n, r) in enumerate(zip(seen, roof, strict=True)) if r and n == 0]
+    assert not blind, blind
+    graph = survey_viewgraph(survey, scene)  # type: ignore[arg-type]
+    assert not graph.alone, [graph.ids[a.index] for a in graph.alone]
+    assert sum(roof) > 0 and any(m.kind is MissionKind.ROOF for m in survey.missions)
 
 
 def test_the_report_names_a_lone_photo_in_a_narrow_gap_and_why() -> None:
