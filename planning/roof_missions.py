@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import shapely
-import shapely.affinity
 from shapely.geometry.base import BaseGeometry
 
 from missions.model import MissionKind
@@ -71,14 +70,13 @@ def _frames_reach(scene: Scene, lines: RoofLines, alt: float) -> np.ndarray:
     graph). One whose ground frame misses the footprint can see no part of the building at any
     height, so dropping it loses no view; the drone still flies the line, only without the photo."""
     across, along = scene.camera.footprint_m(max(alt - scene.site_model.building_base_m, 1.0))
-    frame = shapely.box(-along / 2.0, -across / 2.0, along / 2.0, across / 2.0)
+    corners = np.array([[-along, -across], [along, -across], [along, across], [-along, across]]) / 2.0
+    c, s = np.cos(lines.headings), np.sin(lines.headings)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (N, 2, 2): the line's direction
+    frames = shapely.polygons(lines.positions[:, None, :] + np.einsum("nij,kj->nki", rot, corners))
     target = footprint_all(scene)
-    keep = np.ones(len(lines.positions), bool)
-    for i, ((x, y), h) in enumerate(zip(lines.positions, lines.headings, strict=True)):
-        turned = shapely.affinity.rotate(frame, float(h), origin=(0, 0), use_radians=True)
-        placed = shapely.affinity.translate(turned, x, y)
-        keep[i] = placed.intersects(target)
-    return keep
+    shapely.prepare(target)
+    return np.asarray(shapely.intersects(frames, target))
 
 
 def roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResult], list[str]]:
