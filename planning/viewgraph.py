@@ -316,7 +316,9 @@ def _run_names(graph: ViewGraph, run: list[Alone]) -> str:
     if first == last:
         return f"{graph.ids[first]} at {_at(graph, first)}"
     tail = graph.ids[last].rsplit("/", 1)[1]
-    return f"{graph.ids[first]}–{tail} ({len(run)} photos, {_at(graph, first)} to {_at(graph, last)})"
+    here, there = _at(graph, first), _at(graph, last)
+    where = here if here == there else f"{here} to {there}"
+    return f"{graph.ids[first]}–{tail} ({len(run)} photos, {where})"
 
 
 def _span(values: list[float], fmt: str) -> str:
