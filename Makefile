@@ -59,8 +59,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_reconstruction.py
 
 # The reconstruction benchmark (issue 18): archcapture's plan against independent baseline surveys on 7
-# sites, by real SfM. Long (about 10-30 min per site on 2 shared cores), so outside CI and `make test`.
-# e.g. make bench-reconstruction BENCH_RECON_ARGS="--sites synthetic-box,denhaag-3dbag-row --width 800"
+# sites, by real SfM at 1600 px / 10000 features. Long (about 10-60 min per site and plan on 2 shared
+# cores; tower-12 and Lasipalatsi longer), so outside CI and `make test`.
+# e.g. make bench-reconstruction BENCH_RECON_ARGS="--sites synthetic-box,denhaag-3dbag-row --plans archcapture,uniform"
+# (the quicker, coarser check of earlier rounds: --width 800 --features 4096)
 BENCH_RECON_ARGS ?=
 bench-reconstruction: $(STAMP)
 	$(BIN)/python benchmarks/bench_reconstruction.py --out docs/reconstruction-benchmark.json \
