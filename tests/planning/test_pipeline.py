@@ -212,6 +212,8 @@ def test_archcapture_plan_on_each_example_site(site: Path, tmp_path: Path) -> No
     assert plans and all(p.startswith("flight-") for p in plans)
     report = (out / "report.md").read_text()
     assert "Independent 3-D check" in report and (out / "overview.png").stat().st_size > 1000
+    notes = [line for line in report.splitlines() if line.startswith("- ")]
+    assert not [n for n in notes if any(n.startswith(f"- {m['id']}: {m['id']}") for m in survey["missions"])]
 
 
 def test_bad_command_line_values_exit_2(tmp_path: Path) -> None:
