@@ -33,6 +33,9 @@ log = logging.getLogger("executor.mqtt")
 _LEAVES = {"event": "event", "progress": "progress", "geotag": "geotag"}
 
 
+_OFFLINE_S = 2.0  # the deadline of the last word, ``offline``, whatever the flush took
+
+
 class _Stopped(Exception):
     pass
 
@@ -54,15 +57,17 @@ class MqttBridge:
         telemetry_period_s: float = 1.0,
         queue_size: int = 2000,
         max_backoff_s: float = 10.0,
+        flush_s: float = 2.0,
     ) -> None:
-        if telemetry_period_s <= 0 or queue_size < 10:
-            raise ValueError("telemetry_period_s must be > 0 and queue_size >= 10")
+        if telemetry_period_s <= 0 or queue_size < 10 or flush_s < 0:
+            raise ValueError("telemetry_period_s must be > 0, queue_size >= 10 and flush_s >= 0")
         self.broker = broker
         self.vehicle_id = vehicle_id
         self.hub = hub
         self.snapshot = snapshot
         self.telemetry_period_s = telemetry_period_s
         self.max_backoff_s = max_backoff_s
+        self.flush_s = flush_s  # how long a clean exit may spend sending what is still queued
         self._out: asyncio.Queue[tuple[str, str, bool]] = asyncio.Queue(maxsize=queue_size)
         self._stop = asyncio.Event()
         self._status = Status(state="online", vehicle_id=vehicle_id, phase=hub.phase)
@@ -83,7 +88,7 @@ class MqttBridge:
         self._stop.set()
         if self._task is not None:
             try:
-                async with asyncio.timeout(3.0):
+                async with asyncio.timeout(self.flush_s + _OFFLINE_S + 1.0):
                     await self._task
             except TimeoutError:
                 self._task.cancel()
@@ -208,12 +213,21 @@ class MqttBridge:
             await asyncio.sleep(self.telemetry_period_s)
 
     async def _until_stop(self, client: aiomqtt.Client) -> None:
+        """Flush what is queued, then say ``offline``: each under its own deadline.
+
+        A clean disconnect suppresses the last will, so the retained status would say
+        ``online`` for good if a slow flush used up the time the offline status needed.
+        """
         await self._stop.wait()
         with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
-            async with asyncio.timeout(2.0):
+            async with asyncio.timeout(self.flush_s):
                 while not self._out.empty():
                     name, payload, retain = self._out.get_nowait()
                     await client.publish(name, payload, qos=1, retain=retain)
+        if not self._out.empty():
+            log.warning("MQTT: %d queued messages not sent before going offline", self._out.qsize())
+        with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
+            async with asyncio.timeout(_OFFLINE_S):
                 # the time of going offline, not of the last status (a hand-over is dated by it)
                 offline = self._status.model_copy(
                     update={"state": "offline", "phase": self.hub.phase, "utc": utc_now()}

@@ -435,12 +435,15 @@ def test_kill9_and_resume(tmp_path: Path, noise_m: float) -> None:
         (12, rng.uniform(0.0, 0.4), 0),
     ]
     kills = 0
+    ended_alone: list[str] = []  # attempts that ended before their kill: why, for the assertion
     # slower than the other tests, so that a restarted executor (2-6 s on a loaded machine: start-up,
     # connect, 1.5 s of telemetry) finds the vehicle still flying
     with simulator_for(survey, speed=5.0, **realistic(noise_m, seed=5)) as sim:
         command = fly_command(survey_file, sim, run_dir)
-        for captures, extra, while_down in kill_after:
-            process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for attempt, (captures, extra, while_down) in enumerate(kill_after):
+            log = tmp_path / f"attempt{attempt}.log"
+            with log.open("wb") as err:
+                process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=err)
             deadline = time.monotonic() + 60
             while (
                 len(truth_captures(sim)) < captures and process.poll() is None and time.monotonic() < deadline
@@ -450,6 +453,8 @@ def test_kill9_and_resume(tmp_path: Path, noise_m: float) -> None:
             if process.poll() is None:
                 os.kill(process.pid, signal.SIGKILL)
                 kills += 1
+            else:
+                ended_alone.append(f"attempt {attempt}: rc {process.returncode}: {log.read_text()[-1500:]}")
             process.wait()
             down_from = len(truth_captures(sim))
             while len(truth_captures(sim)) < down_from + while_down and time.monotonic() < deadline:
@@ -458,7 +463,7 @@ def test_kill9_and_resume(tmp_path: Path, noise_m: float) -> None:
                 command = fly_command(None, sim, run_dir, "--resume", str(run_dir))
         done = subprocess.run(command, capture_output=True, text=True, timeout=150)
         assert done.returncode == 0, done.stderr[-2000:]
-        assert kills >= 3
+        assert kills >= 3, ended_alone
         assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)
         with Journal.open(run_dir) as journal:
             resumed = [d for _, _, d in journal.events("resume")]
@@ -785,6 +790,9 @@ async def test_swap_waits_for_mqtt_continue_and_pause_resume(tmp_path: Path, bro
             assert not (await command({"command": "continue", "id": "c1"}))["accepted"]  # no token
             assert (await command({"command": "continue", "token": "k", "id": "c2"}))["accepted"]
             summary = await asyncio.wait_for(flying, 120)
+            # the broker hands the last messages on after the executor has returned: wait for them
+            # (the retained 'offline' is the executor's last word) rather than race the listener
+            await wait_for(lambda m: m["topic"].endswith("/status") and m["state"] == "offline", 10)
             listener.cancel()
         assert summary.complete and summary.flights >= 2
         assert_one_good_geotag_per_photo(survey, run_dir, sim, noise_m)

@@ -92,6 +92,22 @@ async def test_status_commands_and_replies(broker: Broker) -> None:
 
 
 @run_async
+async def test_a_flush_that_runs_out_of_time_still_leaves_offline_retained(broker: Broker) -> None:
+    """A clean exit suppresses the broker's last will, so the executor must say ``offline`` itself
+    even when sending the queued backlog used up the flush's deadline (a loaded machine, a slow
+    link): otherwise the retained status says ``online`` for a vehicle that is gone."""
+    hub = Hub()
+    async with MqttBridge(broker=_conf(broker), vehicle_id=VID, hub=hub, flush_s=0.0) as bridge:
+        await asyncio.wait_for(bridge.connected.wait(), 5)
+        for i in range(300):  # queued at the moment of exit: the flush cannot send them in 0 s
+            hub.event("note", f"backlog {i}")
+    async with _operator(broker) as op:  # a newcomer reads what the broker keeps
+        await op.subscribe(f"{ROOT}/status", qos=1)
+        status = await _next(op.messages, f"{ROOT}/status")
+    assert status["state"] == "offline"
+
+
+@run_async
 async def test_last_will_marks_a_killed_executor_offline(broker: Broker, tmp_path: Path) -> None:
     script = tmp_path / "bridge.py"
     script.write_text(
