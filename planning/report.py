@@ -147,18 +147,12 @@ def report_markdown(
             + " |"
         )
     lines += ["## Stage times (s)", "", *stage_rows, ""]
-    notes = list(survey.notes) + [_named(m.id, n) for m in survey.missions for n in m.stats.notes]
+    notes = list(survey.notes) + [f"{m.id}: {n}" for m in survey.missions for n in m.stats.notes]
     if notes:
         lines += ["## Notes", "", *[f"- {n}" for n in notes], ""]
     if pictures:
         lines += ["## Pictures", "", *[f"![{p}]({p})" for p in pictures], ""]
     return "\n".join(lines)
-
-
-def _named(mission_id: str, note: str) -> str:
-    """A mission's note with the mission's id in front once (the roof's notes name it already, as
-    they must when a skipped roof's notes go to the survey's)."""
-    return note if note.startswith(f"{mission_id}:") or note.startswith(f"{mission_id} ") else f"{mission_id}: {note}"
 
 
 def _picture_jobs(survey: Survey, scene: Scene, out: Path, details: PlanDetails) -> list[Job]:

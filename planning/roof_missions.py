@@ -93,6 +93,12 @@ def roof_missions(scene: Scene, takeoff: FloatArray) -> tuple[list[MissionResult
     return results, notes
 
 
+def _skipped(mid: str, notes: list[str], why: str) -> list[str]:
+    """A skipped roof's notes go to the survey's, where no mission names them: so they carry its id
+    (a flown mission's notes get it from the report)."""
+    return [*(f"{mid}: {n}" for n in notes), f"{mid} skipped: {why}"]
+
+
 def _roof_mission(
     scene: Scene,
     takeoff: FloatArray,
@@ -107,9 +113,9 @@ def _roof_mission(
     plan, drone = scene.plan, scene.drone
     notes: list[str] = []
     if top + plan.roof_height_above_m > drone.max_altitude_m:
-        notes.append(f"{mid}: altitude clamped from {top + plan.roof_height_above_m:.1f} m to the limit")
+        notes.append(f"altitude clamped from {top + plan.roof_height_above_m:.1f} m to the limit")
     if alt - top < vertical_clearance_m(scene) + 1.0:
-        return None, [*notes, f"{mid} skipped: the altitude limit leaves no safe height above the roof"]
+        return None, _skipped(mid, notes, "the altitude limit leaves no safe height above the roof")
     t = Timer()
     omap = obstacle_map(scene, alt, vertical_clearance_m(scene))
     lines = lawnmower(area, scene.camera, plan, alt - top)
@@ -121,11 +127,11 @@ def _roof_mission(
         else np.ones(len(lines.positions), bool)
     )
     if not keep.all():
-        notes.append(f"{mid}: {int((~keep).sum())} photo positions dropped near obstacles")
+        notes.append(f"{int((~keep).sum())} photo positions dropped near obstacles")
     framing = _frames_reach(scene, lines, alt)
     if not framing.all():
         left = int((keep & ~framing).sum())
-        notes.append(f"{mid}: {left} photos over open ground between roof parts left out (they frame no building)")
+        notes.append(f"{left} photos over open ground between roof parts left out (they frame no building)")
         keep &= framing
     pos, head = lines.positions[keep], lines.headings[keep]
     spots = _roof_spots(surfaces if surfaces is not None else [area], lines, plan.k, bad)
@@ -133,13 +139,13 @@ def _roof_mission(
         pos = np.vstack([pos, spots])
         head = np.concatenate([head, np.full(len(spots), head[-1] if len(head) else 0.0)])
         notes.append(
-            f"{mid}: {len(spots)} photos over roof pieces smaller than a lawnmower cell (light wells, slivers)"
+            f"{len(spots)} photos over roof pieces smaller than a lawnmower cell (light wells, slivers)"
         )
     _, uniq = np.unique(np.round(pos, 6), axis=0, return_index=True)
     order = np.sort(uniq)
     pos, head = pos[order], head[order]
     if len(pos) < 2:
-        return None, [*notes, f"{mid} skipped: no safe photo positions"]
+        return None, _skipped(mid, notes, "no safe photo positions")
     grid = lazy_grid(omap.hazards, shapely.MultiPoint(np.vstack([pos, takeoff[None]])).envelope)
     loop_ok = all(
         leg_is_clear(pos[i], pos[(i + 1) % len(pos)], omap, plan.min_clearance_m, dil)
@@ -155,9 +161,9 @@ def _roof_mission(
     else:
         tour = tour_through(grid(), pos, head, np.arange(len(pos)), omap, plan.min_clearance_m, dil)
         if tour is None:
-            return None, [*notes, f"{mid} skipped: its photo positions cannot be joined safely"]
+            return None, _skipped(mid, notes, "its photo positions cannot be joined safely")
         path, items = tour.path, tour.items
-        notes.append(f"{mid}: lawnmower legs routed round obstacles")
+        notes.append("lawnmower legs routed round obstacles")
     access = access_route(
         takeoff,
         path,
@@ -168,7 +174,7 @@ def _roof_mission(
         saturation_m=dil + plan.min_clearance_m,
     )
     if access is None:
-        return None, [*notes, f"{mid} skipped: no safe route from the take-off point"]
+        return None, _skipped(mid, notes, "no safe route from the take-off point")
     route, _ = access
     # the access route must end at a vertex: join at the first photo
     route = (

@@ -136,15 +136,20 @@ def _hidden_by(points: FloatArray, part: SitePart) -> npt.NDArray[np.bool_]:
     )
 
 
+def _covered(points: FloatArray, parts: tuple[SitePart, ...]) -> npt.NDArray[np.bool_]:
+    """Samples on or inside any of ``parts``' solids: faces no camera can see."""
+    covered = np.zeros(len(points), bool)
+    for part in parts:
+        covered |= _hidden_by(points, part)
+    return covered
+
+
 def _level_samples(parts: tuple[SitePart, ...], spacing_m: float) -> SurfaceSamples:
     """Samples of every level, without those covered by another level."""
     points, levels, roofs = [], [], []
     for index, part in enumerate(parts):
         pts, roof = _part_samples(part, spacing_m)
-        keep = np.ones(len(pts), bool)
-        for other_index, other in enumerate(parts):
-            if other_index != index:
-                keep &= ~_hidden_by(pts, other)
+        keep = ~_covered(pts, parts[:index] + parts[index + 1 :])
         points.append(pts[keep])
         roofs.append(roof[keep])
         levels.append(np.full(int(keep.sum()), index, dtype=np.int64))
@@ -157,9 +162,7 @@ def _uncovered(samples: SurfaceSamples, obstacles: tuple[SitePart, ...]) -> Surf
 
     Kept, they made 71 % of the Den Haag row's wall samples (2976 of 4192), so that no plan could
     reach more than 29 % of its walls and the wall figures there said nothing about a plan."""
-    keep = np.ones(len(samples.points), bool)
-    for obstacle in obstacles:
-        keep &= ~_hidden_by(samples.points, obstacle)
+    keep = ~_covered(samples.points, obstacles)
     return SurfaceSamples(samples.points[keep], samples.level[keep], samples.is_roof[keep])
 
 

@@ -219,3 +219,18 @@ def test_interpolate_closed_on_a_one_pose_tour_is_that_pose() -> None:
     out = interpolate_closed(np.array([[2.0, 3.0]]), np.linspace(0.0, 5.0, 4))
     assert out.shape == (4, 2)
     assert np.all(out == [2.0, 3.0])
+
+
+@pytest.mark.parametrize(("limit_m", "flown"), [(11.0, False), (16.0, True)])
+def test_a_roof_note_names_its_mission_once_flown_or_skipped(limit_m: float, flown: bool) -> None:
+    """Under a low altitude limit the roof's notes ("altitude clamped", "skipped") reach the report
+    either through the flown mission, which the report names, or, when the roof is skipped, through
+    the survey's notes, where nothing else names it: either way each note says "roof" exactly once."""
+    from planning import plan_survey
+    from planning.report import report_markdown
+
+    survey = plan_survey(make_scene([(box(0, 0, 20, 20), 0.0, 8.0)], drone={"max_altitude_m": limit_m}, roof=True))
+    assert any(m.id == "roof" for m in survey.missions) == flown
+    notes = [line for line in report_markdown(survey, None, None, []).splitlines() if line.startswith("- roof")]
+    assert any("altitude clamped" in n for n in notes), notes
+    assert all(n.startswith(("- roof: ", "- roof skipped: ")) and "roof: roof" not in n for n in notes), notes
