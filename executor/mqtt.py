@@ -31,8 +31,6 @@ __all__ = ["MqttBridge"]
 log = logging.getLogger("executor.mqtt")
 
 _LEAVES = {"event": "event", "progress": "progress", "geotag": "geotag"}
-
-
 _OFFLINE_S = 2.0  # the deadline of the last word, ``offline``, whatever the flush took
 
 
