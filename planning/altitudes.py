@@ -28,6 +28,7 @@ __all__ = [
     "height_bands",
     "layer_floor_m",
     "plan_layers",
+    "reconstruction_overlap",
     "climb_layer",
     "over_roof_layer",
     "terrain_layers",
@@ -43,8 +44,11 @@ ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
 MAX_UP_PITCH_DEG = 30.0
 MAX_DOWN_PITCH_DEG = -60.0
 PITCH_DEADBAND_M = 0.5  # no gimbal pitch when the rows to cover are centred within this
-RECONSTRUCTION_VERTICAL_OVERLAP = 0.6  # band layers of a plan for reconstruction (Pix4D's facade side overlap;
-# the box at 0.7: three wall rings 1.3 m apart, more photos than the uniform survey; docs/planning.md)
+RECONSTRUCTION_VERTICAL_OVERLAP = 0.5  # band layers of a plan for reconstruction. Each layer is a full chain at
+# 70 % frontal overlap, so layers need less overlap between them than a facade grid's 60 %: at 0.5 Kamppi's 12 m
+# walls take two rings, not three (137 -> 104 photos, one model; docs/planning.md)
+RECONSTRUCTION_FALLBACK_OVERLAP = 0.6  # where the predicted view graph at 0.5 splits (Pix4D's facade side overlap;
+# the box at 0.7: three wall rings 1.3 m apart, more photos than the uniform survey)
 EDGE_DEPTH_FACTOR = 0.8  # the top and bottom rows must fit the frame at this fraction of the wall distance
 
 
@@ -123,6 +127,11 @@ def height_bands(scene: Scene) -> list[tuple[float, float]]:
     return [(lo, hi) for lo, hi, _ in bands]
 
 
+def reconstruction_overlap(scene: Scene) -> float:
+    """The overlap between the layers of a plan for reconstruction of ``scene``."""
+    return RECONSTRUCTION_VERTICAL_OVERLAP if scene.layer_overlap is None else scene.layer_overlap
+
+
 def band_layers(
     scene: Scene,
     lo: float,
@@ -145,8 +154,8 @@ def band_layers(
     tan_v = math.tan(math.radians(scene.camera.vfov_deg) / 2.0)
     half_eff = EDGE_DEPTH_FACTOR * r * tan_v
     overlap = plan.vertical_overlap if vertical_overlap is None else vertical_overlap
-    if plan.for_reconstruction:  # each layer a full chain at 70 % frontal overlap: 60 % between layers
-        overlap = min(overlap, RECONSTRUCTION_VERTICAL_OVERLAP)
+    if plan.for_reconstruction:  # each layer a full chain at 70 % frontal overlap: less between layers
+        overlap = min(overlap, reconstruction_overlap(scene))
     step = max(2.0 * r * tan_v * (1.0 - overlap), 0.25)
     a_min = layer_floor_m(scene) if lo < scene.base_m + 0.5 else lo + vertical_clearance_m(scene) + 0.5
     row = min(plan.patch_size_m, hi - lo) / 2.0

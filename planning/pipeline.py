@@ -17,7 +17,14 @@ from tqdm import tqdm
 
 from missions.errors import PlanningError
 from missions.model import MissionKind, Survey
-from planning.altitudes import Layer, band_layers, height_bands, terrain_layers
+from planning.altitudes import (
+    RECONSTRUCTION_FALLBACK_OVERLAP,
+    Layer,
+    band_layers,
+    height_bands,
+    reconstruction_overlap,
+    terrain_layers,
+)
 from planning.extra_layers import bridge_jobs, bridges, climb, over_roof
 from planning.geometry import FloatArray
 from planning.layer_context import WallPlan
@@ -26,6 +33,7 @@ from planning.roof_missions import roof_missions
 from planning.scene import Scene
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff
+from planning.viewgraph import survey_viewgraph
 from planning.wall_missions import plan_layer
 
 __all__ = ["PlanDetails", "plan_details", "plan_survey"]
@@ -41,6 +49,7 @@ class PlanDetails:
     survey: Survey
     walls: dict[str, WallPlan] = field(default_factory=dict)
     takeoff_xy: FloatArray | None = None
+    planned: Scene | None = None  # the scene as planned: its layer overlap after any fall-back
 
 
 def plan_survey(scene: Scene, *, progress: bool = False) -> Survey:
@@ -68,7 +77,40 @@ def plan_details(scene: Scene, *, progress: bool = False, workers: int | None = 
     ``workers``: processes for the independent layers (each band's layers and the bridge layers);
     None: as many as this process has CPUs, 1: all in this process (a district task's one CPU).
     The survey is the same either way.
+
+    A plan for reconstruction spaces its layers at ``RECONSTRUCTION_VERTICAL_OVERLAP``; where the
+    predicted view graph of that plan splits into groups SfM would reconstruct apart, the layers
+    are planned again at ``RECONSTRUCTION_FALLBACK_OVERLAP`` (docs/planning.md).
     """
+    details = _plan_details(scene, progress, workers, [])
+    denser = _fallback_scene(scene)
+    if denser is None:
+        return details
+    graph = survey_viewgraph(details.survey, scene)
+    if graph.holds_together():
+        return details
+    sizes = "+".join(str(len(c)) for c in graph.components if len(c) > 1)
+    note = (
+        f"layers at {reconstruction_overlap(scene):.0%} vertical overlap: the predicted view graph split "
+        f"({sizes} photos); planned at {RECONSTRUCTION_FALLBACK_OVERLAP:.0%}"
+    )
+    return _plan_details(denser, progress, workers, [note])
+
+
+def _fallback_scene(scene: Scene) -> Scene | None:
+    """``scene`` with the fall-back layer overlap, or None when that would plan the same layers
+    (no plan for reconstruction, an overlap set by the caller, or bands whose ring count it keeps)."""
+    if not scene.plan.for_reconstruction or scene.layer_overlap is not None:
+        return None
+    denser = dataclasses.replace(scene, layer_overlap=RECONSTRUCTION_FALLBACK_OVERLAP)
+    bands = height_bands(scene)
+    if all(band_layers(scene, *b) == band_layers(denser, *b) for b in bands):
+        return None
+    return denser
+
+
+def _plan_details(scene: Scene, progress: bool, workers: int | None, extra_notes: list[str]) -> PlanDetails:
+    """``plan_details`` at ``scene``'s layer overlap; ``extra_notes`` go to the survey's notes."""
     plan = scene.plan
     if plan.distance_m <= plan.min_clearance_m:
         raise PlanningError(
@@ -83,7 +125,7 @@ def plan_details(scene: Scene, *, progress: bool = False, workers: int | None = 
     )
     top = max([lay.altitude_m for layers in first_layers.values() for lay in layers] + [roof_alt])
     takeoff, take_note = choose_takeoff(scene, top)
-    notes: list[str] = [take_note]
+    notes: list[str] = [take_note, *extra_notes]
     results: list[MissionResult] = []
     walls_out: dict[str, WallPlan] = {}
     planned: list[tuple[float, int, MissionResult, WallPlan]] = []
@@ -182,7 +224,7 @@ def plan_details(scene: Scene, *, progress: bool = False, workers: int | None = 
         )
     survey = build_survey(scene, results, takeoff, notes)
     _check_clearance(survey)
-    return PlanDetails(survey, walls_out, takeoff)
+    return PlanDetails(survey, walls_out, takeoff, scene)
 
 
 def _check_clearance(survey: Survey) -> None:

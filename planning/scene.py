@@ -49,6 +49,9 @@ class Scene:
     plan: PlanSettings
     site_model: SiteModel = None  # type: ignore[assignment]  # None: built from the levels and obstacles (flat)
     notes: tuple[str, ...] = field(default=())
+    # between the layers of a plan for reconstruction; None: ``altitudes.RECONSTRUCTION_VERTICAL_OVERLAP``,
+    # which the pipeline raises to the fall-back where the predicted view graph splits at it
+    layer_overlap: float | None = None
 
     def __post_init__(self) -> None:
         """A scene made in code (tests, the benchmark) gets its site model from its parts, on flat ground.

@@ -45,6 +45,7 @@ MAX_EDGE_ANGLE_DEG = 45.0  # most the view directions of a matched pair may diff
 MIN_SHARED_SAMPLES = 12  # 1 m surface samples two photos must both see (COLMAP wants >= 15 inliers,
 # a well-textured square metre gives several)
 MIN_SHARED_FRACTION = 0.2  # ... and this share of the samples the smaller of the two sees
+STRAY_GROUP = 3  # photos apart from the largest group in groups this large or larger make a model of their own
 SMITH_TARGET = 3.0  # a sample with reconstructability below this is counted as weak
 
 
@@ -93,6 +94,13 @@ class ViewGraph:
     sample_centres: FloatArray  # (S, 3)
     alone: tuple[Alone, ...] = ()  # every photo of a component of one, in photo order
     roof: tuple[bool, ...] = ()  # per photo: of a roof mission
+
+    def holds_together(self) -> bool:
+        """One model to expect: at most a stray photo or two apart from the largest group (one that
+        alone sees a patch deep in a gap), never a group of its own and never 2 % of the photos."""
+        photos = sum(len(c) for c in self.components)
+        rest = self.components[1:]
+        return len(self.components[0]) >= 0.98 * photos and all(len(c) < STRAY_GROUP for c in rest)
 
     def weak_share(self) -> float:
         """Share of the surface samples any photo sees whose reconstructability is below ``SMITH_TARGET``."""

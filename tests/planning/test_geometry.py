@@ -27,7 +27,9 @@ def test_square_altitudes_cover_the_wall_from_near_the_ground_to_the_top() -> No
     assert first == pytest.approx(0.8 * 8 * tan_v)
     assert last == pytest.approx(10 - 0.8 * 8 * tan_v)
     steps = np.diff([lay.altitude_m for lay in layers])
-    assert np.all(steps <= 2 * 8 * tan_v * (1 - 0.7) + 1e-9)  # 70 % vertical overlap at d
+    assert np.all(steps <= 2 * 8 * tan_v * (1 - 0.5) + 1e-9)  # the plan for reconstruction: 50 % at d
+    coverage = np.diff([lay.altitude_m for lay in plan_layers(square_scene(for_reconstruction=False))])
+    assert np.all(coverage <= 2 * 8 * tan_v * (1 - 0.7) + 1e-9)  # the coverage plan: the site's 70 %
     assert layers[0].resp_lo_m == pytest.approx(0.5) and layers[-1].resp_hi_m == pytest.approx(9.5)
     # every row between the layers belongs to exactly one layer
     for a, b in zip(layers[:-1], layers[1:], strict=True):

@@ -104,10 +104,11 @@ def test_a_plan_for_reconstruction_keeps_coverage_and_is_one_model(scene_fn) -> 
     (docs/planning.md), so no longer fewer photos at any price, but never more than the evenly
     spaced ring at the same layers, K-coverage kept, and one model to expect."""
     scene = scene_fn(for_reconstruction=True)
-    survey = plan_survey(scene)
+    details = plan_details(scene)
+    survey = details.survey
     _assert_contract(survey)
     ours = evaluate_survey(survey, scene)
-    base = evaluate_photos(scene, baseline_photos(scene))
+    base = evaluate_photos(scene, baseline_photos(details.planned))
     assert ours.fraction(scene.plan.k) >= 0.99
     assert ours.photo_count <= base.photo_count
     # one model to expect: at most a stray photo or two apart (one that alone sees a patch deep in
@@ -115,6 +116,36 @@ def test_a_plan_for_reconstruction_keeps_coverage_and_is_one_model(scene_fn) -> 
     components = survey_viewgraph(survey, scene).components
     assert len(components[0]) >= 0.98 * ours.photo_count
     assert all(len(c) < 3 for c in components[1:]), [len(c) for c in components]
+
+
+def _wall_altitudes(survey) -> list[float]:
+    return sorted({round(m.altitude_m, 2) for m in survey.missions if m.kind is MissionKind.WALL})
+
+
+def test_a_12_m_box_for_reconstruction_flies_two_level_rings_and_holds_together() -> None:
+    """Kamppi's case: a 12 m wall under an 8 m frame at 8 m. Half a frame between layers is two level
+    rings (a facade grid's 60 % would be three), and the predicted view graph still holds together,
+    so the plan keeps them and says nothing of a fall-back."""
+    scene = make_scene([(box(0, 0, 30, 20), 0.0, 12.0)], roof=True, for_reconstruction=True)
+    details = plan_details(scene)
+    levels = [a for a in _wall_altitudes(details.survey) if a < 12.0]  # the bridge ring flies above the roof
+    assert len(levels) == 2, levels
+    assert not [n for n in details.survey.notes if "vertical overlap" in n]
+    graph = survey_viewgraph(details.survey, scene)
+    assert len(graph.components[0]) == sum(len(c) for c in graph.components)
+
+
+def test_where_half_a_frame_between_layers_splits_the_graph_the_layers_are_planned_denser() -> None:
+    """The set-back scene's layers half a frame apart share too little for the predicted view graph
+    (120 + 46 photos): the plan is made again with denser layers, says so, and holds together."""
+    scene = setback_scene(for_reconstruction=True)
+    details = plan_details(scene)
+    said = [n for n in details.survey.notes if "vertical overlap" in n]
+    assert len(said) == 1 and "split" in said[0], details.survey.notes
+    assert details.planned is not None and details.planned.layer_overlap is not None
+    assert details.planned.layer_overlap > 0.5
+    graph = survey_viewgraph(details.survey, scene)
+    assert len(graph.components[0]) >= 0.98 * sum(len(c) for c in graph.components)
 
 
 def _photos_in_gnss_margin(survey, scene) -> int:
