@@ -33,7 +33,7 @@ from planning.roof_missions import roof_missions
 from planning.scene import Scene
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff
-from planning.viewgraph import survey_viewgraph
+from planning.viewgraph import ViewGraph, survey_viewgraph
 from planning.wall_missions import plan_layer
 
 __all__ = ["PlanDetails", "plan_details", "plan_survey"]
@@ -50,6 +50,7 @@ class PlanDetails:
     walls: dict[str, WallPlan] = field(default_factory=dict)
     takeoff_xy: FloatArray | None = None
     planned: Scene | None = None  # the scene as planned: its layer overlap after any fall-back
+    graph: ViewGraph | None = None  # the survey's predicted view graph, where planning needed it
 
 
 def plan_survey(scene: Scene, *, progress: bool = False) -> Survey:
@@ -88,7 +89,7 @@ def plan_details(scene: Scene, *, progress: bool = False, workers: int | None = 
         return details
     graph = survey_viewgraph(details.survey, scene)
     if graph.holds_together():
-        return details
+        return dataclasses.replace(details, graph=graph)  # the report's, not computed again
     sizes = "+".join(str(len(c)) for c in graph.components if len(c) > 1)
     note = (
         f"layers at {reconstruction_overlap(scene):.0%} vertical overlap: the predicted view graph split "

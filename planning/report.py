@@ -283,7 +283,7 @@ def write_report(
                 ours = evaluate_survey(survey, scene, check=check)
                 roof = evaluate_roof(survey, scene, mesh=check.mesh) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(details.planned or scene), check=check) if baseline else None
-                graph = survey_viewgraph(survey, scene, check=check)
+                graph = details.graph if details.graph is not None else survey_viewgraph(survey, scene, check=check)
                 if on_stage is not None:
                     on_stage("3-D check", time.perf_counter() - t0)
             if meanwhile is not None:
