@@ -292,7 +292,14 @@ class WatchSteps(FlightState):
         snap = self.link.snapshot
         if self._low_battery or not math.isfinite(snap.battery_remaining) or not snap.link_alive():
             return
-        rest = remaining_time_s(self.raw, max(self._track.last_reached, 0), snap, self.survey)
+        if self._track.last_reached < 0:
+            # Not yet at the take-off altitude: the rest still counts the whole take-off (arming,
+            # spool-up, climb) that the battery is already paying for, and a drifting GNSS fix
+            # adds a leg, so a flight filled to its budget would be turned home before it left the
+            # ground, and the next one too. The pre-flight check has just judged this battery, and
+            # PX4's own battery failsafe guards the climb; the check starts at the take-off item.
+            return
+        rest = remaining_time_s(self.raw, self._track.last_reached, snap, self.survey)
         need = rest / self.survey.drone.flight_time_s + self.survey.drone.battery_reserve
         self._low_battery_ticks = self._low_battery_ticks + 1 if snap.battery_remaining < need else 0
         if self._low_battery_ticks >= 3:

@@ -370,6 +370,33 @@ def _survey_with_a_full_flight(min_fill: float = 0.97) -> Survey:
     raise AssertionError("no battery fills a flight to its budget")
 
 
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_a_full_flight_is_not_turned_home_while_it_takes_off(tmp_path: Path, seed: int) -> None:
+    """A flight filled to the battery budget, in 2 m GNSS drift and gusts: on the ground and in the
+    climb the rest of the flight still counts the whole take-off (arming, spool-up) while the battery
+    already pays for it, and the drifting position adds a leg. The return-home check waits for the
+    take-off to be reached (the pre-flight check has just judged the same battery), so the vehicle
+    gets to its first photo instead of turning home at once, flight after flight."""
+    survey = _survey_with_a_full_flight(min_fill=0.99)
+    survey_file = write_survey(tmp_path, survey)
+    run_dir = tmp_path / "run"
+    with simulator_for(survey, speed=2.0, **realistic(NOISE_M, seed=seed)) as sim:
+        process = subprocess.Popen(
+            fly_command(survey_file, sim, run_dir), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        try:
+            deadline = time.monotonic() + 90
+            while not truth_captures(sim) and process.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.1)
+            photos = len(truth_captures(sim))
+        finally:
+            process.kill()
+            _, err = process.communicate()
+    with Journal.open(run_dir) as journal:
+        turned = journal.events("low_battery")
+    assert photos >= 1 and not turned, (turned, err.decode()[-1500:])
+
+
 @run_async
 async def test_flights_filled_to_the_budget_are_flown_without_turning_home(tmp_path: Path, noise_m: float) -> None:
     """The splitter fills flights up to flight_time x (1 - reserve): at take-off the battery is
