@@ -32,6 +32,27 @@ log = logging.getLogger("executor.mqtt")
 
 _LEAVES = {"event": "event", "progress": "progress", "geotag": "geotag"}
 _OFFLINE_S = 2.0  # the deadline of the last word, ``offline``, whatever the flush took
+_CANCEL_S = 2.0  # after that, how long a cancelled bridge may take to end
+MQTT_TIMEOUT_S = 5.0  # connect, subscribe, a publish's acknowledgement: later, the link is treated as broken
+
+
+async def _publish(
+    client: aiomqtt.Client, name: str, payload: str, *, qos: int = 1, retain: bool = False
+) -> None:
+    """``client.publish`` under a deadline of our own (``MQTT_TIMEOUT_S``), not aiomqtt's wait.
+
+    aiomqtt waits for the broker's acknowledgement with ``asyncio.wait_for``, which in Python 3.11
+    returns the result and drops a cancellation that arrives as the acknowledgement does. The task
+    then went on as if never cancelled: the bridge's task group waited for it for good and the
+    executor did not exit (7 of 25 clean exits with a backlog hung). Without a timeout aiomqtt
+    simply awaits the acknowledgement, which a cancellation always reaches; ``asyncio.timeout``
+    keeps the old bound, and an expired one is the same ``MqttError`` (reconnect) as before.
+    """
+    try:
+        async with asyncio.timeout(MQTT_TIMEOUT_S):
+            await client.publish(name, payload, qos=qos, retain=retain, timeout=math.inf)
+    except TimeoutError:
+        raise aiomqtt.MqttError(f"publishing {name} timed out after {MQTT_TIMEOUT_S:.0f} s") from None
 
 
 class _Stopped(Exception):
@@ -84,14 +105,21 @@ class MqttBridge:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self._stop.set()
-        if self._task is not None:
-            try:
-                async with asyncio.timeout(self.flush_s + _OFFLINE_S + 1.0):
-                    await self._task
-            except TimeoutError:
-                self._task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await self._task
+        if self._task is None:
+            return
+        # asyncio.wait, not a timeout round ``await task``: a timeout cancels the awaited task and
+        # then waits for it to end, unbounded, which a task that lost a cancellation never does.
+        bound = self.flush_s + _OFFLINE_S + 1.0
+        done, _ = await asyncio.wait([self._task], timeout=bound)
+        if not done:
+            log.warning("MQTT bridge did not stop within %.1f s: cancelling it", bound)
+            self._task.cancel()
+            done, _ = await asyncio.wait([self._task], timeout=_CANCEL_S)
+        if not done:  # asyncio.run cancels what is left, task by task, when the executor ends
+            log.error("MQTT bridge still running %.1f s after its cancellation: left to the exit", _CANCEL_S)
+            return
+        with contextlib.suppress(asyncio.CancelledError):
+            await self._task  # done: its exception, if any, is the caller's
 
     def _topic(self, leaf: str) -> str:
         return topic(self.vehicle_id, leaf)
@@ -134,7 +162,7 @@ class MqttBridge:
             identifier=f"archcapture-{self.vehicle_id}-{os.getpid()}",
             will=aiomqtt.Will(self._topic("status"), offline, qos=1, retain=True),
             tls_context=self._tls(),
-            timeout=5.0,
+            timeout=MQTT_TIMEOUT_S,
             keepalive=10,
         )
 
@@ -170,16 +198,16 @@ class MqttBridge:
     async def _hello(self, client: aiomqtt.Client) -> None:
         """After every (re)connect: status online (retained), last progress, command subscription."""
         status = self._status.model_copy(update={"state": "online", "phase": self.hub.phase})
-        await client.publish(self._topic("status"), status.model_dump_json(), qos=1, retain=True)
+        await _publish(client, self._topic("status"), status.model_dump_json(), retain=True)
         if self._progress is not None:
-            await client.publish(self._topic("progress"), self._progress.model_dump_json(), qos=1)
+            await _publish(client, self._topic("progress"), self._progress.model_dump_json())
         await client.subscribe(self._topic("cmd"), qos=1)
 
     async def _publish_out(self, client: aiomqtt.Client) -> None:
         while True:
             name, payload, retain = await self._out.get()
             try:
-                await client.publish(name, payload, qos=1, retain=retain)
+                await _publish(client, name, payload, retain=retain)
             except aiomqtt.MqttError:
                 self._enqueue(name, payload, retain=retain)  # send it after the reconnect
                 raise
@@ -188,7 +216,7 @@ class MqttBridge:
         async for message in client.messages:
             raw = message.payload if isinstance(message.payload, bytes | str) else b""
             reply = self.hub.submit_raw(raw)
-            await client.publish(self._topic("cmd/reply"), reply.model_dump_json(), qos=1)
+            await _publish(client, self._topic("cmd/reply"), reply.model_dump_json())
 
     async def _telemetry(self, client: aiomqtt.Client) -> None:
         while True:
@@ -207,7 +235,7 @@ class MqttBridge:
                     gimbal_pitch_deg=_finite(snap.gimbal_pitch_deg),
                     mission_item=snap.mission_current,
                 )
-                await client.publish(self._topic("telemetry"), payload.model_dump_json(), qos=0)
+                await _publish(client, self._topic("telemetry"), payload.model_dump_json(), qos=0)
             await asyncio.sleep(self.telemetry_period_s)
 
     async def _until_stop(self, client: aiomqtt.Client) -> None:
@@ -221,7 +249,7 @@ class MqttBridge:
             async with asyncio.timeout(self.flush_s):
                 while not self._out.empty():
                     name, payload, retain = self._out.get_nowait()
-                    await client.publish(name, payload, qos=1, retain=retain)
+                    await _publish(client, name, payload, retain=retain)
         if not self._out.empty():
             log.warning("MQTT: %d queued messages not sent before going offline", self._out.qsize())
         with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
@@ -230,5 +258,5 @@ class MqttBridge:
                 offline = self._status.model_copy(
                     update={"state": "offline", "phase": self.hub.phase, "utc": utc_now()}
                 )
-                await client.publish(self._topic("status"), offline.model_dump_json(), qos=1, retain=True)
+                await _publish(client, self._topic("status"), offline.model_dump_json(), retain=True)
         raise _Stopped

@@ -92,19 +92,31 @@ async def test_status_commands_and_replies(broker: Broker) -> None:
 
 
 @run_async
-async def test_a_flush_that_runs_out_of_time_still_leaves_offline_retained(broker: Broker) -> None:
+async def test_a_flush_that_runs_out_of_time_still_leaves_offline_retained(
+    broker: Broker, caplog: pytest.LogCaptureFixture
+) -> None:
     """A clean exit suppresses the broker's last will, so the executor must say ``offline`` itself
     even when sending the queued backlog used up the flush's deadline (a loaded machine, a slow
-    link): otherwise the retained status says ``online`` for a vehicle that is gone."""
-    hub = Hub()
-    async with MqttBridge(broker=_conf(broker), vehicle_id=VID, hub=hub, flush_s=0.0) as bridge:
-        await asyncio.wait_for(bridge.connected.wait(), 5)
-        for i in range(300):  # queued at the moment of exit: the flush cannot send them in 0 s
-            hub.event("note", f"backlog {i}")
-    async with _operator(broker) as op:  # a newcomer reads what the broker keeps
-        await op.subscribe(f"{ROOT}/status", qos=1)
-        status = await _next(op.messages, f"{ROOT}/status")
-    assert status["state"] == "offline"
+    link): otherwise the retained status says ``online`` for a vehicle that is gone. And the exit
+    ends: a cancellation lost in aiomqtt's acknowledgement wait (Python 3.11's ``wait_for``) left
+    the bridge waiting for a task that never stopped, about one clean exit in four (now cut short
+    by the bridge's own bound, which says so): eight in a row must end on their own."""
+    for attempt in range(8):
+        hub = Hub()
+        try:
+            async with asyncio.timeout(15):  # connecting, then the exit
+                async with MqttBridge(broker=_conf(broker), vehicle_id=VID, hub=hub, flush_s=0.0) as bridge:
+                    await bridge.connected.wait()
+                    for i in range(300):  # queued at the moment of exit: the flush cannot send them in 0 s
+                        hub.event("note", f"backlog {i}")
+        except TimeoutError:
+            raise AssertionError(f"bridge {attempt + 1}: connecting and exiting took more than 15 s") from None
+        async with _operator(broker) as op:  # a newcomer reads what the broker keeps
+            await op.subscribe(f"{ROOT}/status", qos=1)
+            status = await _next(op.messages, f"{ROOT}/status")
+        assert status["state"] == "offline", attempt
+        stuck = [r.getMessage() for r in caplog.records if "did not stop" in r.getMessage()]
+        assert not stuck, f"bridge {attempt + 1}: {stuck}"
 
 
 @run_async
