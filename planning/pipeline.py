@@ -33,6 +33,7 @@ from planning.roof_missions import roof_missions
 from planning.scene import Scene
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff
+from planning.evaluate import CheckScene, check_scene
 from planning.viewgraph import ViewGraph, survey_viewgraph
 from planning.wall_missions import plan_layer
 
@@ -51,6 +52,7 @@ class PlanDetails:
     takeoff_xy: FloatArray | None = None
     planned: Scene | None = None  # the scene as planned: its layer overlap after any fall-back
     graph: ViewGraph | None = None  # the survey's predicted view graph, where planning needed it
+    check: CheckScene | None = None  # the 3-D check's scene (mesh, patches) planning built for that graph
 
 
 def plan_survey(scene: Scene, *, progress: bool = False) -> Survey:
@@ -87,15 +89,16 @@ def plan_details(scene: Scene, *, progress: bool = False, workers: int | None = 
     denser = _fallback_scene(scene)
     if denser is None:
         return details
-    graph = survey_viewgraph(details.survey, scene)
+    check = check_scene(scene)  # the same walls and mesh at either overlap: built once, reused by the report
+    graph = survey_viewgraph(details.survey, scene, check=check)
     if graph.holds_together():
-        return dataclasses.replace(details, graph=graph)  # the report's, not computed again
+        return dataclasses.replace(details, graph=graph, check=check)  # the report's, not computed again
     sizes = "+".join(str(len(c)) for c in graph.components if len(c) > 1)
     note = (
         f"layers at {reconstruction_overlap(scene):.0%} vertical overlap: the predicted view graph split "
         f"({sizes} photos); planned at {RECONSTRUCTION_FALLBACK_OVERLAP:.0%}"
     )
-    return _plan_details(denser, progress, workers, [note])
+    return dataclasses.replace(_plan_details(denser, progress, workers, [note]), check=check)
 
 
 def _fallback_scene(scene: Scene) -> Scene | None:

@@ -279,7 +279,7 @@ def write_report(
         t_pictures = t0 = time.perf_counter()
         with _drawing(jobs, on_picture):
             if evaluate:
-                check = check_scene(scene)
+                check = details.check if details.check is not None else check_scene(scene)
                 ours = evaluate_survey(survey, scene, check=check)
                 roof = evaluate_roof(survey, scene, mesh=check.mesh) if meanwhile is not None else None
                 base = evaluate_photos(scene, baseline_photos(details.planned or scene), check=check) if baseline else None

@@ -97,7 +97,10 @@ class ViewGraph:
 
     def holds_together(self) -> bool:
         """One model to expect: at most a stray photo or two apart from the largest group (one that
-        alone sees a patch deep in a gap), never a group of its own and never 2 % of the photos."""
+        alone sees a patch deep in a gap), never a group of its own and never 2 % of the photos.
+        A graph of no photo has nothing to split (a survey with no photo is refused elsewhere)."""
+        if not self.components:
+            return True
         photos = sum(len(c) for c in self.components)
         rest = self.components[1:]
         return len(self.components[0]) >= 0.98 * photos and all(len(c) < STRAY_GROUP for c in rest)

@@ -146,6 +146,11 @@ def test_where_half_a_frame_between_layers_splits_the_graph_the_layers_are_plann
     assert details.planned.layer_overlap > 0.5
     graph = survey_viewgraph(details.survey, scene)
     assert len(graph.components[0]) >= 0.98 * sum(len(c) for c in graph.components)
+    # The check's scene built to predict the first plan's graph serves the re-planned survey's report
+    # (the same walls and mesh at either overlap), not built a second time: the same graph either way.
+    assert details.check is not None
+    reused = survey_viewgraph(details.survey, scene, check=details.check)
+    assert reused.components == graph.components and reused.edges == graph.edges
 
 
 def _photos_in_gnss_margin(survey, scene) -> int:

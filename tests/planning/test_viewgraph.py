@@ -198,3 +198,12 @@ def test_plan_is_for_reconstruction_by_default_and_coverage_on_request(tmp_path:
     assert len(graphs["default"]["components"]) == 1
     assert len(graphs["coverage"]["components"]) >= 2
     assert len(graphs["coverage"]["nodes"]) < len(graphs["default"]["nodes"])
+
+
+def test_a_survey_of_no_photo_has_a_graph_that_holds_together() -> None:
+    """The fall-back's test on a graph with no photo: nothing to split, no error (it indexed the
+    largest group, which a graph of no photo does not have)."""
+    scene = _box_with_roof()
+    survey = plan_details(scene).survey.model_copy(update={"missions": []})
+    graph = survey_viewgraph(survey, scene)
+    assert graph.components == () and graph.holds_together()
