@@ -288,18 +288,24 @@ class WatchSteps(FlightState):
             self._autopilot_mode = snap.mode
             self.journal.record_event("autopilot_mode", {"mode": snap.mode.value, "phase": self.phase.value})
 
+    def _taking_off(self) -> bool:
+        """The current upload starts with a take-off (a flight's first mission, not a remainder)."""
+        first = next((it for it in self.raw if it.is_position), None)
+        return first is not None and first.command == Cmd.NAV_TAKEOFF
+
     def _check_battery(self) -> None:
         snap = self.link.snapshot
         if self._low_battery or not math.isfinite(snap.battery_remaining) or not snap.link_alive():
             return
-        if self._track.last_reached < 0:
+        if self._track.last_reached < 0 and self._taking_off():
             # Not yet at the take-off altitude: the rest still counts the whole take-off (arming,
             # spool-up, climb) that the battery is already paying for, and a drifting GNSS fix
             # adds a leg, so a flight filled to its budget would be turned home before it left the
             # ground, and the next one too. The pre-flight check has just judged this battery, and
             # PX4's own battery failsafe guards the climb; the check starts at the take-off item.
+            # (A remainder uploaded in the air has no take-off: it is checked from its first leg.)
             return
-        rest = remaining_time_s(self.raw, self._track.last_reached, snap, self.survey)
+        rest = remaining_time_s(self.raw, max(self._track.last_reached, 0), snap, self.survey)
         need = rest / self.survey.drone.flight_time_s + self.survey.drone.battery_reserve
         self._low_battery_ticks = self._low_battery_ticks + 1 if snap.battery_remaining < need else 0
         if self._low_battery_ticks >= 3:

@@ -25,6 +25,7 @@ from planning.altitudes import (
     reconstruction_overlap,
     terrain_layers,
 )
+from planning.evaluate import CheckScene, check_scene
 from planning.extra_layers import bridge_jobs, bridges, climb, over_roof
 from planning.geometry import FloatArray
 from planning.layer_context import WallPlan
@@ -33,7 +34,6 @@ from planning.roof_missions import roof_missions
 from planning.scene import Scene
 from planning.survey_builder import MissionResult, build_survey
 from planning.takeoff import choose_takeoff
-from planning.evaluate import CheckScene, check_scene
 from planning.viewgraph import ViewGraph, survey_viewgraph
 from planning.wall_missions import plan_layer
 
