@@ -141,8 +141,12 @@ class PlanSettings(_Frozen):
     photos_per_mission: int | None = Field(default=None, ge=1, description="fixed N (paper mode); None = fewest")
     roof: bool = True
     roof_height_above_m: float = Field(default=15.0, gt=1.0, le=200.0)
-    roof_front_overlap: float = Field(default=0.8, ge=0.0, lt=0.98)
-    roof_side_overlap: float = Field(default=0.7, ge=0.0, lt=0.98)
+    roof_front_overlap: float = Field(
+        default=0.75, ge=0.0, lt=0.98, description="nadir roof grid, along a line (Pix4D's usual 75 %)"
+    )
+    roof_side_overlap: float = Field(
+        default=0.6, ge=0.0, lt=0.98, description="nadir roof grid, between lines (Pix4D's usual 60 %)"
+    )
     seed: int = 0
     time_limit_s: float = Field(default=10.0, gt=0.0)
 

@@ -12,7 +12,7 @@ import pytest
 import shapely
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scenes import box, l_scene, make_scene, neighbour_scene, setback_scene, tree, u_scene
+from scenes import CAMERA, box, l_scene, make_scene, neighbour_scene, setback_scene, tree, u_scene
 
 import planning
 from missions.model import ItemKind, MissionKind
@@ -212,6 +212,27 @@ def test_roof_lawnmower_is_nadir_and_heads_along_the_lines() -> None:
     xs = np.array([p.x_m for p in photos])
     ys = np.array([p.y_m for p in photos])
     assert xs.min() <= 0.5 and xs.max() >= 39.5 and ys.min() < 8 < ys.max()
+
+
+def test_the_default_roof_grid_flies_the_usual_mapping_overlaps() -> None:
+    """75 % along a line and 60 % between lines (Pix4D's general case, and the uniform survey's):
+    at 80 / 70 % the set-back's two roofs took 39 photos where 27 reconstruct as completely
+    (docs/reconstruction-benchmark.md). Overlaps measured from the photo positions and the
+    camera's fields of view, not from the planner's spacing."""
+    scene = make_scene([(box(0, 0, 40, 30), 0, 10)], roof=True)
+    roof = plan_survey(scene).mission("roof")
+    h = roof.altitude_m - 10.0
+    along = 2 * h * np.tan(np.radians(CAMERA.vfov_deg) / 2)  # the image's short side runs along the line
+    across = 2 * h * np.tan(np.radians(CAMERA.hfov_deg) / 2)
+    xy = np.array([[p.x_m, p.y_m] for p in roof.photos])
+    line_y = np.round(xy[:, 1], 3)
+    lines = sorted(set(line_y.tolist()))
+    assert len(lines) >= 2
+    steps = [np.diff(np.sort(xy[line_y == y, 0])) for y in lines]
+    front = 1 - max(float(s.max()) for s in steps) / along
+    side = 1 - float(np.diff(lines).max()) / across
+    assert 0.745 <= front < 0.8  # half a point for the centimetre the poses are rounded to
+    assert 0.595 <= side < 0.7
 
 
 def test_takeoff_is_outside_the_offset_paths_and_clear() -> None:
