@@ -41,6 +41,7 @@ GROUND_PROBE_OUT_M = 0.5  # a wall's ground is read this far outside it
 TERRAIN_MILD_M = 1.5  # ground varying less than this along the line: the lowest layer clears nearly all of it
 LAYER_FLOOR_MARGIN_M = 0.2
 ALTITUDE_DEDUP_M = 0.3  # layers closer than this (after clamping) are merged
+BAND_MERGE_ROWS = 0.5  # level heights closer than this share of a patch row are one height
 MAX_UP_PITCH_DEG = 30.0
 MAX_DOWN_PITCH_DEG = -60.0
 PITCH_DEADBAND_M = 0.5  # no gimbal pitch when the rows to cover are centred within this
@@ -106,13 +107,35 @@ def layer_floor_m(scene: Scene) -> float:
     return max(scene.base_m + flat, rung + plan.min_clearance_m + LAYER_FLOOR_MARGIN_M)
 
 
+def height_breaks(scene: Scene) -> list[float]:
+    """The heights where the building's slice changes, with heights closer than
+    ``BAND_MERGE_ROWS`` of a patch row taken as one.
+
+    Footprint data gives neighbouring blocks of one roof heights a centimetre apart (3DBAG's
+    Delft building: 14.91 and 14.92 m); taken as two, the 1 cm band between them got a level ring
+    and a bridge ring of its own, 74 photos of walls no row of patches even samples. Within a
+    cluster the highest height stands for it (the band below it reaches every wall top), except
+    at the bottom, where the lowest does (the first band starts at the lowest foot)."""
+    raw = sorted({round(v, 3) for lv in scene.levels for v in (lv.min_height_m, lv.height_m)})
+    tol = BAND_MERGE_ROWS * scene.plan.patch_size_m
+    out: list[float] = []
+    for v in raw:
+        if len(out) >= 2 and v - out[-1] < tol:
+            out[-1] = v
+        elif len(out) == 1 and v - out[0] < tol:
+            continue
+        else:
+            out.append(v)
+    return out if len(out) >= 2 or len(raw) < 2 else [raw[0], raw[-1]]
+
+
 def height_bands(scene: Scene) -> list[tuple[float, float]]:
     """Height ranges over which the building's slice is constant (merged when identical)."""
     if not scene.levels:
         assert scene.building_mesh is not None
         lo, hi = float(max(scene.building_mesh.bounds[0][2], 0.0)), float(scene.building_mesh.bounds[1][2])
         return [(lo, hi)] if hi - lo > 0.1 else []
-    breaks = sorted({round(v, 3) for lv in scene.levels for v in (lv.min_height_m, lv.height_m)})
+    breaks = height_breaks(scene)
     bands: list[tuple[float, float, shapely.Geometry]] = []
     for lo, hi in zip(breaks[:-1], breaks[1:], strict=True):
         mid = 0.5 * (lo + hi)

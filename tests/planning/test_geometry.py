@@ -10,6 +10,8 @@ import shapely
 import shapely.affinity
 from scenes import CAMERA, box, courtyard_scene, make_scene, setback_scene, square_scene
 
+from missions.model import MissionKind
+from planning import plan_survey
 from planning.altitudes import band_layers, height_bands, plan_layers
 from planning.boundary import building_at, slice_mesh
 from planning.offset import offset_loops
@@ -52,6 +54,34 @@ def test_setback_bands_follow_each_level() -> None:
     assert tower[0].altitude_m >= 8.0 + 2.0 + 2.0
     assert building_at(scene, tower[0].slice_z_m).area == pytest.approx(14 * 14)
     assert building_at(scene, 4.0).area == pytest.approx(30 * 30)
+
+
+def _tower_with_wings(wing_b_m: float, foot_b_m: float = 0.0) -> Scene:
+    """A 20 m tower with two wings side by side east of it, 12 m and ``wing_b_m`` high."""
+    return make_scene(
+        [
+            (box(0, 0, 10, 10), 0.0, 20.0),
+            (box(10, 0, 20, 5), 0.0, 12.0),
+            (box(10, 5, 20, 10), foot_b_m, wing_b_m),
+        ],
+        roof=True,
+    )
+
+
+def test_wing_heights_a_centimetre_apart_are_one_roof_height() -> None:
+    """Footprint data gives blocks of one roof heights a centimetre apart (3DBAG: 14.91 and
+    14.92 m); the 1 cm band between them must not get rings of its own."""
+    level = _tower_with_wings(12.0)
+    apart = _tower_with_wings(12.01, foot_b_m=0.2)
+    assert height_bands(level) == [(0.0, 12.0), (12.0, 20.0)]
+    assert height_bands(apart) == [(0.0, 12.01), (12.01, 20.0)]
+    # a wing at 12.5 m is another roof height: half a 1 m patch row above the other
+    assert height_bands(_tower_with_wings(12.5)) == [(0.0, 12.0), (12.0, 12.5), (12.5, 20.0)]
+    flat, near = plan_survey(level), plan_survey(apart)
+    rings = [[m.altitude_m for m in s.missions if m.kind is MissionKind.WALL] for s in (flat, near)]
+    assert len(rings[1]) == len(rings[0])
+    photos = [sum(m.stats.photo_count for m in s.missions) for s in (flat, near)]
+    assert photos[1] <= photos[0] + 3
 
 
 def test_offset_length_of_a_square_is_perimeter_plus_circle() -> None:
