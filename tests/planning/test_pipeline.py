@@ -216,7 +216,7 @@ def test_roof_lawnmower_is_nadir_and_heads_along_the_lines() -> None:
 
 def test_the_default_roof_grid_flies_the_usual_mapping_overlaps() -> None:
     """75 % along a line and 60 % between lines (Pix4D's general case, and the uniform survey's):
-    at 80 / 70 % the set-back's two roofs took 39 photos where 27 reconstruct as completely
+    at 80 / 70 % the set-back's two roofs took 39 photos where 26 reconstruct as completely
     (docs/reconstruction-benchmark.md). Overlaps measured from the photo positions and the
     camera's fields of view, not from the planner's spacing."""
     scene = make_scene([(box(0, 0, 40, 30), 0, 10)], roof=True)
