@@ -17,6 +17,7 @@ import numpy as np
 import shapely
 
 from planning.boundary import building_at, footprint_all
+from planning.geometry import FloatArray
 from planning.scene import Scene
 from planning.sitemodel import TERRAIN_STEP_M
 
@@ -25,6 +26,7 @@ __all__ = [
     "Layer",
     "band_layers",
     "dedupe",
+    "goes_on_above",
     "height_bands",
     "layer_floor_m",
     "plan_layers",
@@ -209,6 +211,23 @@ def band_layers(
         slice_z = float(np.clip(alt, lo + eps, hi - eps))
         out.append(Layer(float(alt), slice_z, lo, hi, pitch, float(resp_lo), float(resp_hi), note))
     return dedupe(out, r)
+
+
+def goes_on_above(scene: Scene, centres: FloatArray, normals: FloatArray, hi: float) -> np.ndarray:
+    """Which wall patches (outward ``normals``) belong to a wall that goes on above ``hi``: a
+    taller part's wall, with no roof edge at ``hi`` for a bridge ring to tie.
+
+    The Delft building's bridge rings circled every band's whole loop, the tower's walls included,
+    where only the lower blocks' roof edges needed them (four rings, 198 photos)."""
+    out = np.zeros(len(centres), bool)
+    if not len(centres):
+        return out
+    inside = shapely.points(centres - 0.25 * normals)
+    tol = BAND_MERGE_ROWS * scene.plan.patch_size_m
+    for level in scene.levels:
+        if level.height_m > hi + tol and level.min_height_m < hi:
+            out |= shapely.contains(level.footprint, inside)
+    return out
 
 
 def _walls_top_m(scene: Scene, lo: float, hi: float, row: float) -> float:

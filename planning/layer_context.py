@@ -16,7 +16,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from planning.altitudes import Layer
+from planning.altitudes import BRIDGE_NOTE, Layer, goes_on_above
 from planning.fmm import ClearanceGrid, make_grid
 from planning.geometry import FloatArray, closed_line
 from planning.legs import Legs
@@ -108,6 +108,10 @@ def layer_patches(
             keep &= (ground >= ctx.ground_window_m[0]) & (ground < ctx.ground_window_m[1])
     if ctx.focus is not None and len(patches):
         keep &= shapely.distance(shapely.points(patches.centres), ctx.focus) < FOCUS_TOLERANCE_M
+    if ctx.layer.note == BRIDGE_NOTE and ctx.scene.levels and len(patches):
+        # a bridge ring is for the roof edge: a taller part's walls the band's top level layer
+        # frames up to the band's top (``band_layers``), and the next band's layers go on above
+        keep &= ~goes_on_above(ctx.scene, patches.centres, patches.normals, ctx.layer.band_hi_m)
     if near_only_m is not None and near_to is not None and len(patches):
         keep &= shapely.distance(shapely.points(patches.centres), closed_line(near_to)) < near_only_m
     return Patches(patches.centres[keep], patches.normals[keep], patches.widths[keep])

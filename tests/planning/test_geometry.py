@@ -11,8 +11,9 @@ import shapely.affinity
 from scenes import CAMERA, box, courtyard_scene, make_scene, setback_scene, square_scene
 
 from missions.model import MissionKind
-from planning import plan_survey
-from planning.altitudes import band_layers, height_bands, plan_layers
+from planning import plan_details, plan_survey
+from planning.altitudes import BRIDGE_NOTE, band_layers, height_bands, plan_layers
+from planning.evaluate import evaluate_survey
 from planning.boundary import building_at, slice_mesh
 from planning.offset import offset_loops
 from planning.patches import wall_patches
@@ -82,6 +83,21 @@ def test_wing_heights_a_centimetre_apart_are_one_roof_height() -> None:
     assert len(rings[1]) == len(rings[0])
     photos = [sum(m.stats.photo_count for m in s.missions) for s in (flat, near)]
     assert photos[1] <= photos[0] + 3
+
+
+def test_a_bridge_ring_ties_the_roof_edge_and_leaves_the_taller_walls_to_the_level_layers() -> None:
+    """The wings' bridge ring is for their roof edge at 12 m: the tower's walls go on above it and
+    are the level layers' rows (Delft: four bridge rings round every band's whole loop, 198
+    photos, 475 -> 379 with them left out). The survey still sees every wall K times."""
+    scene = _tower_with_wings(12.0)
+    details = plan_details(scene)
+    tower = box(0, 0, 10, 10)
+    bridge = [w for w in details.walls.values() if w.layer.note == BRIDGE_NOTE and w.layer.band_hi_m == 12.0]
+    assert bridge
+    for wp in bridge:
+        inside = shapely.points(wp.patches.centres - 0.25 * wp.patches.normals)
+        assert len(inside) and not shapely.contains(tower, inside).any()
+    assert evaluate_survey(details.survey, scene).fraction(scene.plan.k) >= 0.99
 
 
 def test_offset_length_of_a_square_is_perimeter_plus_circle() -> None:
