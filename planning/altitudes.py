@@ -109,6 +109,11 @@ def layer_floor_m(scene: Scene) -> float:
     return max(scene.base_m + flat, rung + plan.min_clearance_m + LAYER_FLOOR_MARGIN_M)
 
 
+def _same_height_m(scene: Scene) -> float:
+    """How close two level heights are to be one roof height: ``BAND_MERGE_ROWS`` of a patch row."""
+    return BAND_MERGE_ROWS * scene.plan.patch_size_m
+
+
 def height_breaks(scene: Scene) -> list[float]:
     """The heights where the building's slice changes, with heights closer than
     ``BAND_MERGE_ROWS`` of a patch row taken as one.
@@ -119,7 +124,7 @@ def height_breaks(scene: Scene) -> list[float]:
     cluster the highest height stands for it (the band below it reaches every wall top), except
     at the bottom, where the lowest does (the first band starts at the lowest foot)."""
     raw = sorted({round(v, 3) for lv in scene.levels for v in (lv.min_height_m, lv.height_m)})
-    tol = BAND_MERGE_ROWS * scene.plan.patch_size_m
+    tol = _same_height_m(scene)
     out: list[float] = []
     for v in raw:
         if len(out) >= 2 and v - out[-1] < tol:
@@ -223,7 +228,7 @@ def goes_on_above(scene: Scene, centres: FloatArray, normals: FloatArray, hi: fl
     if not len(centres):
         return out
     inside = shapely.points(centres - 0.25 * normals)
-    tol = BAND_MERGE_ROWS * scene.plan.patch_size_m
+    tol = _same_height_m(scene)
     for level in scene.levels:
         if level.height_m > hi + tol and level.min_height_m < hi:
             out |= shapely.contains(level.footprint, inside)

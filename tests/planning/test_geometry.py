@@ -13,8 +13,8 @@ from scenes import CAMERA, box, courtyard_scene, make_scene, setback_scene, squa
 from missions.model import MissionKind
 from planning import plan_details, plan_survey
 from planning.altitudes import BRIDGE_NOTE, band_layers, height_bands, plan_layers
-from planning.evaluate import evaluate_survey
 from planning.boundary import building_at, slice_mesh
+from planning.evaluate import evaluate_survey
 from planning.offset import offset_loops
 from planning.patches import wall_patches
 from planning.scene import Scene
