@@ -2,9 +2,10 @@
 
 Lines run along the polygon's principal axis (the long side of its minimum rotated rectangle),
 alternate direction, and are spaced by the across-track image footprint times (1 - side
-overlap); photos along a line are spaced by the along-track footprint times (1 - front
-overlap), both at the chosen height above the roof. The camera looks straight down (gimbal
-pitch -90) and the vehicle heads along its motion.
+overlap), as many as reach half a spacing past the roof's edges (``line_count``); photos along a
+line are spaced by the along-track footprint times (1 - front overlap), both at the chosen height
+above the roof. The camera looks straight down (gimbal pitch -90) and the vehicle heads along its
+motion.
 """
 
 from __future__ import annotations
@@ -41,6 +42,17 @@ def _principal_angle(poly: BaseGeometry) -> float:
     return math.atan2(longest[1], longest[0])
 
 
+def line_count(extent_m: float, across_m: float, line_spacing_m: float) -> int:
+    """How many lines, centred on the roof, so that their frames (``across_m`` wide) reach half a
+    line spacing past both of its edges: the roof's edge, where it meets the wall, stays that far
+    (a fifth of the frame at 60 % side overlap) inside the outermost frames.
+
+    The rule before, ``extent / spacing`` lines, reached 0.75-1.25 spacings past each edge at 60 %:
+    a roof narrower than one frame got two lines where one frames all of it (the 20 x 12 m box
+    from 15 m up: 22.5 m frames 9 m apart, 14 photos where one line's 7 see every point 3-4 times)."""
+    return max(1, math.ceil((extent_m + line_spacing_m - across_m) / line_spacing_m - 1e-9) + 1)
+
+
 def lawnmower(roof: BaseGeometry, camera: Camera, plan: PlanSettings, height_above_m: float) -> RoofLines:
     """Lawnmower photo positions covering ``roof`` from ``height_above_m`` above it."""
     across, along = camera.footprint_m(height_above_m)
@@ -52,16 +64,17 @@ def lawnmower(roof: BaseGeometry, camera: Camera, plan: PlanSettings, height_abo
     centre = np.asarray(roof.centroid.coords[0])
     local = shapely.affinity.rotate(roof, -theta, origin=tuple(centre), use_radians=True)
     xmin, ymin, xmax, ymax = local.bounds
-    n_lines = max(1, math.ceil((ymax - ymin) / line_spacing))
+    n_lines = line_count(ymax - ymin, across, line_spacing)
     first = ymin + ((ymax - ymin) - (n_lines - 1) * line_spacing) / 2.0
     positions: list[FloatArray] = []
     headings: list[FloatArray] = []
     line_idx: list[np.ndarray] = []
     for i in range(n_lines):
         y = first + i * line_spacing
-        strip = local.intersection(
-            shapely.box(xmin - 1, y - line_spacing / 2, xmax + 1, y + line_spacing / 2)
-        )
+        # a line flies the roof within half a spacing of it; the outermost, all of it out to the edge
+        y_lo = ymin - 1 if i == 0 else y - line_spacing / 2
+        y_hi = ymax + 1 if i == n_lines - 1 else y + line_spacing / 2
+        strip = local.intersection(shapely.box(xmin - 1, y_lo, xmax + 1, y_hi))
         if strip.is_empty:
             continue
         x0, _, x1, _ = strip.bounds

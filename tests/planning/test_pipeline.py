@@ -235,6 +235,58 @@ def test_the_default_roof_grid_flies_the_usual_mapping_overlaps() -> None:
     assert 0.595 <= side < 0.7
 
 
+def _roof_frames(roof, top_m: float) -> list[shapely.Polygon]:
+    """Each nadir photo's frame on the roof plane, from its position, heading and the camera's
+    fields of view (the image's short side along the heading)."""
+    h = roof.altitude_m - top_m
+    half_along = h * np.tan(np.radians(CAMERA.vfov_deg) / 2)
+    half_across = h * np.tan(np.radians(CAMERA.hfov_deg) / 2)
+    frames = []
+    for p in roof.photos:
+        t = np.radians(90.0 - p.heading_deg)  # compass heading to the math angle of the line
+        u, v = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+        c = np.array([p.x_m, p.y_m])
+        corners = [c + a * half_along * u + b * half_across * v for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        frames.append(shapely.Polygon(corners))
+    return frames
+
+
+@pytest.mark.parametrize("width_m", [12.0, 30.0])
+def test_a_roof_narrower_than_a_frame_is_one_line_and_every_roof_is_framed_k_times(width_m: float) -> None:
+    """A roof narrower than one frame is one line: the rule before gave the 20 x 12 m box two (14
+    photos), each framing all of the roof K times over on its own. Across the lines, every roof
+    point stays in K frames 2 m inside their edges (position error), on a wide roof too. (Along a
+    line the end photos stand over the roof's ends, a rule this test leaves alone: it keeps 4 m
+    off them.)"""
+    length = 20.0 if width_m < 20 else 40.0
+    scene = make_scene([(box(0, 0, length, width_m), 0, 9)], roof=True)
+    roof = plan_survey(scene).mission("roof")
+    inner = [f.buffer(-2.0) for f in _roof_frames(roof, 9.0)]
+    xs, ys = np.meshgrid(np.linspace(4.0, length - 4.0, 33), np.linspace(0.0, width_m, 31))
+    points = shapely.points(xs.ravel(), ys.ravel())
+    seen = sum(shapely.contains(f, points).astype(int) for f in inner)
+    assert seen.min() >= scene.plan.k
+    lines = sorted(set(np.round([p.y_m for p in roof.photos], 2).tolist()))
+    if width_m < 20:
+        assert len(lines) == 1, lines
+    else:  # a block: each line has a neighbour to tie to
+        assert len(lines) >= 2
+
+
+def test_the_outermost_line_flies_its_roof_out_to_the_edge() -> None:
+    """One line over a 10 x 12 m roof with a 1.2 m ledge along its foot running 5 m further: the
+    line flies as far as the roof reaches anywhere across it, not only within half a spacing of
+    it, so that the ledge's end is in K frames too."""
+    shape = shapely.Polygon([(0, 0), (15, 0), (15, 1.2), (10, 1.2), (10, 12), (0, 12)])
+    scene = make_scene([(shape, 0, 9)], roof=True)
+    roof = plan_survey(scene).mission("roof")
+    assert len({round(p.y_m, 2) for p in roof.photos}) == 1
+    frames = _roof_frames(roof, 9.0)
+    ledge_end = shapely.points([(14.9, 0.1), (14.9, 1.1)])
+    seen = sum(shapely.contains(f, ledge_end).astype(int) for f in frames)
+    assert seen.min() >= scene.plan.k, seen
+
+
 def test_takeoff_is_outside_the_offset_paths_and_clear() -> None:
     details = plan_details(l_scene(roof=True))
     take = shapely.Point(details.takeoff_xy)
