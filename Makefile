@@ -4,6 +4,10 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PYTEST_ARGS ?=
+# Test processes (pytest-xdist). The flight tests mostly wait on the simulator's real-time clock, so
+# more processes than cores pay. Tests go out one by one; a module whose tests share an expensive
+# fixture (a flown run, a planned site) is one xdist_group, run by one process. TEST_WORKERS=0: serial.
+TEST_WORKERS ?= 3
 DEMO_ARGS ?=
 
 .PHONY: demo test install mosquitto chromium exiftool egl bench bench-reconstruction clean docker-engine base-image images
@@ -51,7 +55,7 @@ demo: $(STAMP)
 	$(BIN)/archcapture demo $(DEMO_ARGS)
 
 test: $(STAMP) mosquitto chromium exiftool egl
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_planning.py

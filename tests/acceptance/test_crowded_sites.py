@@ -29,6 +29,9 @@ import crowded_checks as checks
 import dsm_sites
 from judge import ROOF_K_MIN, SHARE_OF_BOUND_MIN, WALL_K_MIN
 
+# one pytest-xdist worker for the module (make test): a site is planned and judged once a process
+pytestmark = pytest.mark.xdist_group("test_crowded_sites")
+
 REPO = Path(__file__).resolve().parents[2]
 SITES = [
     "helsinki-lasipalatsi-dsm",  # the crowded L-shaped block, trees 1.3-2.6 m from its walls

@@ -32,6 +32,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import acceptance_checks as checks
 
+# one pytest-xdist worker for the module (make test): a site is planned once a process
+pytestmark = pytest.mark.xdist_group("test_unseen_scenes")
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 SITES = [

@@ -17,6 +17,9 @@ import pytest
 from conftest import FlownRun, journal_rows, run_dataset, write_card
 from PIL import Image
 
+# one pytest-xdist worker for the module (make test): its flown run (several flights) is one fixture
+pytestmark = pytest.mark.xdist_group("test_dataset")
+
 CLOCK_OFFSET_S = 7.4  # the camera's clock runs this far ahead of UTC (several seconds, as the issue asks)
 
 

@@ -18,6 +18,9 @@ from pathlib import Path
 
 import pytest
 
+# one pytest-xdist worker for the module (make test): the district run its tests read is one module fixture
+pytestmark = pytest.mark.xdist_group("test_district")
+
 REPO = Path(__file__).resolve().parents[2]
 TILE = REPO / "examples" / "sites" / "helsinki-district"
 FIVE = ["way-123921820", "way-123921814", "way-123921821", "way-123921811", "way-165642843"]

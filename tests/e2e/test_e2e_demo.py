@@ -19,6 +19,9 @@ from pathlib import Path
 import pytest
 from e2e_helpers import REPO, stop
 
+# one pytest-xdist worker for the module (make test): the demo run its tests read is one module fixture
+pytestmark = pytest.mark.xdist_group("test_e2e_demo")
+
 SITE = "synthetic-box"  # examples/sites/synthetic-box: small, so the CI run takes well under a minute
 SPEED = "20"
 PNG = b"\x89PNG\r\n\x1a\n"

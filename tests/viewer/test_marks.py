@@ -25,6 +25,9 @@ from viewer_fixtures import REPO
 from missions.io import load_survey
 from missions.split import split_survey
 
+# one pytest-xdist worker for the module (make test): the plan its tests read is one module fixture
+pytestmark = pytest.mark.xdist_group("test_marks")
+
 LAT0, LON0 = 47.397743, 8.545594
 OUTER = [(-14, -9), (14, -9), (14, 9), (-14, 9), (-14, -9)]
 COURT = [(-10, -5), (-10, 3), (-2, 3), (-2, -5), (-10, -5)]  # clockwise: a hole
