@@ -35,8 +35,12 @@ def planned(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
+    """Headless chromium, closed after each module that uses it: while playwright's sync API is
+    open it keeps an asyncio loop running on the main thread, so every later ``asyncio.run`` in
+    the process (the flight tests, in the same pytest-xdist worker) fails "cannot be called from a
+    running event loop"."""
     assert Path(CHROMIUM).exists(), "chromium is not installed: run 'make chromium' (make test does)"
     from playwright.sync_api import sync_playwright
 
