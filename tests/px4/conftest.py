@@ -24,9 +24,9 @@ def px4_build() -> Path:
 
 @pytest.fixture(scope="session")
 def box_survey(tmp_path_factory: pytest.TempPathFactory) -> PlannedSurvey:
-    """examples/sites/synthetic-box planned by the CLI, as a user does, as the coverage plan (49
+    """examples/sites/synthetic-box planned by the CLI, as a user does, as the coverage plan (40
     photos, 2 flights; ``--coverage``): the flights these tests were measured with (docs/px4.md).
-    The default plan for reconstruction (113 photos, 3 flights) takes PX4's real time twice over."""
+    The default plan for reconstruction (75 photos) takes PX4's real time nearly twice over."""
     out = tmp_path_factory.mktemp("box-plan")
     site = REPO / "examples" / "sites" / "synthetic-box" / "site.yaml"
     done = subprocess.run(
