@@ -251,23 +251,24 @@ def _roof_frames(roof, top_m: float) -> list[shapely.Polygon]:
     return frames
 
 
-@pytest.mark.parametrize("width_m", [12.0, 30.0])
-def test_a_roof_narrower_than_a_frame_is_one_line_and_every_roof_is_framed_k_times(width_m: float) -> None:
+@pytest.mark.parametrize(("length_m", "width_m", "one_line"), [(20.0, 12.0, True), (40.0, 30.0, False)])
+def test_a_roof_narrower_than_a_frame_is_one_line_and_every_roof_is_framed_k_times(
+    length_m: float, width_m: float, one_line: bool
+) -> None:
     """A roof narrower than one frame is one line: the rule before gave the 20 x 12 m box two (14
     photos), each framing all of the roof K times over on its own. Across the lines, every roof
     point stays in K frames 2 m inside their edges (position error), on a wide roof too. (Along a
     line the end photos stand over the roof's ends, a rule this test leaves alone: it keeps 4 m
     off them.)"""
-    length = 20.0 if width_m < 20 else 40.0
-    scene = make_scene([(box(0, 0, length, width_m), 0, 9)], roof=True)
+    scene = make_scene([(box(0, 0, length_m, width_m), 0, 9)], roof=True)
     roof = plan_survey(scene).mission("roof")
     inner = [f.buffer(-2.0) for f in _roof_frames(roof, 9.0)]
-    xs, ys = np.meshgrid(np.linspace(4.0, length - 4.0, 33), np.linspace(0.0, width_m, 31))
+    xs, ys = np.meshgrid(np.linspace(4.0, length_m - 4.0, 33), np.linspace(0.0, width_m, 31))
     points = shapely.points(xs.ravel(), ys.ravel())
     seen = sum(shapely.contains(f, points).astype(int) for f in inner)
     assert seen.min() >= scene.plan.k
     lines = sorted(set(np.round([p.y_m for p in roof.photos], 2).tolist()))
-    if width_m < 20:
+    if one_line:
         assert len(lines) == 1, lines
     else:  # a block: each line has a neighbour to tie to
         assert len(lines) >= 2
