@@ -59,7 +59,7 @@ from planning.pipeline import plan_survey  # noqa: E402
 from planning.scene import load_scene  # noqa: E402
 from reconstruction import pipeline as recon  # noqa: E402
 from reconstruction.realism import CheckOptions  # noqa: E402
-from reconstruction.render import PhotoPose  # noqa: E402
+from reconstruction.render import PhotoPose, TextureCache  # noqa: E402
 from reconstruction.report import MappingFigures  # noqa: E402
 from reconstruction.sfm import SfmSettings  # noqa: E402
 from reconstruction.truth import load_truth  # noqa: E402
@@ -147,9 +147,15 @@ def _row(m: MappingFigures) -> dict[str, Any]:
 
 
 def measure_plan(
-    truth: Any, camera: Any, poses: list[PhotoPose], out: Path, args: argparse.Namespace
+    truth: Any,
+    camera: Any,
+    poses: list[PhotoPose],
+    out: Path,
+    args: argparse.Namespace,
+    textures: TextureCache | None = None,
 ) -> dict:
-    """One reconstruction check of ``poses`` (every priors mode asked): figures per mode, and the times."""
+    """One reconstruction check of ``poses`` (every priors mode asked): figures per mode, and the
+    times. ``textures`` carries the site's baked textures from one plan's check to the next."""
     t0 = time.perf_counter()
     report = recon.reconstruct_poses(
         truth,
@@ -160,6 +166,7 @@ def measure_plan(
         settings=SfmSettings(seed=SFM_SEED, max_num_features=args.features),
         poses_from="bench",
         options=check_options(args.ideal, args.priors),
+        textures=textures,
     )
     return {
         "runs": {m.priors: _row(m) for m in report.results},
@@ -182,12 +189,13 @@ def run_site(name: str, args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
         file=sys.stderr,
         flush=True,
     )
+    textures: TextureCache = {}  # baked once per site, rendered for every plan
     for plan, p in plans.items():
         entry = {k: v for k, v in p.items() if k != "poses"} | {"photos": len(p["poses"])}
         entry["coverage"] = cover["coverage"][plan]
         t0 = time.perf_counter()
         if not args.coverage_only:
-            entry |= measure_plan(truth, camera, p["poses"], args.keep / name / plan, args)
+            entry |= measure_plan(truth, camera, p["poses"], args.keep / name / plan, args, textures)
         print(
             f"  {name} {plan}: {len(p['poses'])} photos, {time.perf_counter() - t0:.0f} s",
             file=sys.stderr,

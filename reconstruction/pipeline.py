@@ -34,7 +34,7 @@ from reconstruction.realism import (
     run_poses,
     truth_log_poses,
 )
-from reconstruction.render import PhotoPose, Renderer, add_sensor_noise, intrinsics_for
+from reconstruction.render import PhotoPose, Renderer, TextureCache, add_sensor_noise, intrinsics_for
 from reconstruction.report import (
     CompletenessFigures,
     LevelCompleteness,
@@ -164,6 +164,7 @@ def _render(
     out: Path,
     width_px: int,
     options: CheckOptions,
+    textures: TextureCache | None = None,
 ) -> float:
     """Render every photo at its true pose into ``out/images``; the seconds it took (textures apart)."""
     intrinsics = intrinsics_for(camera, width_px)
@@ -171,7 +172,7 @@ def _render(
     images.mkdir(parents=True, exist_ok=True)
     lighting = options.lighting if not options.ideal else None
     with Renderer(
-        truth, intrinsics, seed=options.seed, lighting=lighting, texture=options.texture
+        truth, intrinsics, seed=options.seed, lighting=lighting, texture=options.texture, textures=textures
     ) as renderer:
         t0 = time.perf_counter()
         for index, (pose, photo) in enumerate(renderer.render_all(true)):
@@ -193,6 +194,7 @@ def reconstruct_poses(
     true_poses: Sequence[PhotoPose] | None = None,
     true_poses_from: str = "truth-log",
     notes: Sequence[str] = (),
+    textures: TextureCache | None = None,
 ) -> ReconstructionReport:
     """Check ``poses`` (planned, or tagged by a run) of ``truth``: render, reconstruct, measure, report.
 
@@ -201,7 +203,9 @@ def reconstruct_poses(
     ``poses``' positions plus the options' GNSS error, or, with ``true_poses``, the tagged
     positions as they are (a run's tags already carry its GNSS error). Each model is aligned to
     the priors (its georeferencing error is reported) and then registered to the true camera
-    positions before its shape is measured (accuracy, completeness, camera error).
+    positions before its shape is measured (accuracy, completeness, camera error). ``textures``:
+    a cache to share the truth's baked textures with the next check of the same ``truth``
+    (``reconstruction.render.Renderer``).
     """
     if not poses:
         raise InputError("no photo poses to render")
@@ -217,7 +221,7 @@ def reconstruct_poses(
     names = [p.name for p in true]
     true_positions = {p.name: p.position for p in true}
     times: dict[str, float] = {}
-    render_s = _render(truth, camera, true, out, width_px, options)
+    render_s = _render(truth, camera, true, out, width_px, options, textures)
     times["texture_s"] = time.perf_counter() - t_start - render_s
     times["render_s"] = render_s
     intrinsics = intrinsics_for(camera, width_px)

@@ -42,6 +42,7 @@ __all__ = [
     "PhotoPose",
     "RenderError",
     "Renderer",
+    "TextureCache",
     "add_sensor_noise",
     "cam_from_world",
     "intrinsics_for",
@@ -256,6 +257,23 @@ def split_near(
     return part(near), part(~near)
 
 
+TextureCache = dict[tuple[int, float, float, int, bool], tuple[trimesh.Trimesh, list[TexturedPart]]]
+
+
+def _textured(
+    cache: TextureCache | None, mesh: trimesh.Trimesh, density: float, tile_m: float, seed: int, windows: bool
+) -> list[TexturedPart]:
+    """``texture_mesh``'s parts of ``mesh``, from ``cache`` when it has them (keyed by the mesh
+    object, which the entry keeps alive so that its id is never reused)."""
+    key = (id(mesh), density, tile_m, seed, windows)
+    if cache is not None and key in cache:
+        return cache[key][1]
+    parts = texture_mesh(mesh, px_per_m=density, tile_m=tile_m, seed=seed, windows=windows)
+    if cache is not None:
+        cache[key] = (mesh, parts)
+    return parts
+
+
 class Renderer:
     """An offscreen renderer of one ground truth; a context manager (it holds a GL context)."""
 
@@ -267,7 +285,11 @@ class Renderer:
         seed: int = 0,
         lighting: Lighting | None = None,
         texture: str = "noise",
+        textures: TextureCache | None = None,
     ) -> None:
+        """``textures``: a cache the caller keeps to render the same truth again (another plan of the
+        same site) without baking its textures again; they depend only on the truth, the seed and
+        the texture kind, and took 93-264 s of a benchmark plan's 4-16 min on the DSM sites."""
         self.intrinsics = intrinsics
         self.lighting = lighting or Lighting(sun=False)
         self._ctx = _context()
@@ -283,9 +305,7 @@ class Renderer:
                 layers += [(far, GROUND_PX_PER_M, GROUND_TILE_M, False)] if far is not None else []
             layers.append((truth.ground, GROUND_PX_PER_M, GROUND_TILE_M, False))
             for index, (mesh, density, tile_m, windows) in enumerate(layers):
-                parts = texture_mesh(
-                    mesh, px_per_m=density, tile_m=tile_m, seed=seed * 1000 + index, windows=windows
-                )
+                parts = _textured(textures, mesh, density, tile_m, seed * 1000 + index, windows)
                 self._parts += [self._upload(part) for part in parts]
             k = intrinsics
             self._fbo = self._ctx.simple_framebuffer((k.width_px, k.height_px), components=3)

@@ -146,6 +146,30 @@ def test_the_renderer_looks_where_the_pose_says(tmp_path: Path) -> None:
     assert north.std() > 20  # rich texture for SIFT
 
 
+def test_a_texture_cache_renders_the_same_photo_and_bakes_once(tmp_path: Path) -> None:
+    """The benchmark renders every plan of a site from one cache: the second renderer must take the
+    baked atlases as they are (the same arrays) and give the same picture; another seed bakes anew."""
+    from reconstruction.render import PhotoPose, Renderer, TextureCache, intrinsics_for
+    from reconstruction.truth import load_truth
+
+    truth = load_truth(write_site(tmp_path, k=3))
+    k = intrinsics_for(Camera(hfov_deg=60.0, vfov_deg=45.0), 320)
+    pose = PhotoPose("n", np.array([0.0, -13.0, 2.0]), heading_deg=0.0, pitch_deg=0.0)
+    with Renderer(truth, k) as renderer:
+        plain = renderer.render(pose)
+    cache: TextureCache = {}
+    with Renderer(truth, k, textures=cache) as renderer:
+        first = renderer.render(pose)
+    baked = {key: [id(part.image) for part in parts] for key, (_, parts) in cache.items()}
+    with Renderer(truth, k, textures=cache) as renderer:
+        again = renderer.render(pose)
+    assert baked and {key: [id(part.image) for part in parts] for key, (_, parts) in cache.items()} == baked
+    assert np.array_equal(plain, first) and np.array_equal(first, again)
+    with Renderer(truth, k, seed=1, textures=cache) as renderer:
+        other = renderer.render(pose)
+    assert len(cache) == 2 * len(baked) and not np.array_equal(other, first)
+
+
 def ring_poses(radius_m: float = 11.0, per_ring: int = 24) -> list[PhotoPose]:
     """A uniform survey by hand: two rings round the box's centre (2.5 m and 6 m up), every
     ``360 / per_ring`` degrees, looking at the centre, the upper ring pitched down more."""
