@@ -289,7 +289,7 @@ class Renderer:
     ) -> None:
         """``textures``: a cache the caller keeps to render the same truth again (another plan of the
         same site) without baking its textures again; they depend only on the truth, the seed and
-        the texture kind, and took 93-264 s of a benchmark plan's 4-16 min on the DSM sites."""
+        the texture kind, and took 1.5-4.5 min of each plan's check on Den Haag, Kamppi and Delft."""
         self.intrinsics = intrinsics
         self.lighting = lighting or Lighting(sun=False)
         self._ctx = _context()
