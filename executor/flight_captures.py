@@ -89,7 +89,7 @@ class CaptureSteps(FlightState):
         track.reached.add(seq)
         track.last_reached = max(track.last_reached, seq)
         self._note_flown(seq)
-        self._stall.progress(reached.t)
+        self._stall.progress(reached.t, reached.snapshot.boot_s)
         for slot in self._slots:
             if (
                 slot.capture_seq <= seq
@@ -151,7 +151,7 @@ class CaptureSteps(FlightState):
     def _account_capture(self, cap: Capture, index: int | None) -> None:
         if index is not None:
             self._to_request += self._gaps.saw(index)
-        self._stall.progress(cap.t)
+        self._stall.progress(cap.t, cap.snapshot.boot_s)
         if index is not None and index in self._recovering:
             # A record sent again comes with today's telemetry, not that of its shutter: the
             # vehicle heading of now is nobody's (only the camera's own q says where it looked).
@@ -409,10 +409,10 @@ NADIR_PITCH_DEG = 80.0  # planned |pitch| from which a photo counts as nadir (ro
 def _camera_attitude(q: object, snap: Snapshot, gimbal_yaw_deg: float) -> tuple[float, float, float]:
     """(roll, pitch, yaw) of the camera at the capture, degrees (NaN = unknown).
 
-    CAMERA_IMAGE_CAPTURED.q is the camera's attitude at the shot, the best source. PX4 fills it
-    from the gimbal, whose yaw may be in the vehicle frame: when q's yaw is far from the vehicle
-    heading plus the gimbal's relative yaw but close to that relative yaw, it is taken as relative.
-    Without q, the gimbal and heading telemetry of the moment are used.
+    CAMERA_IMAGE_CAPTURED.q is the camera's attitude at the shot, the best source, and always in
+    the earth frame on PX4 >= 1.14: CameraFeedback passes a yaw-locked gimbal's q as it is and
+    turns any other by the vehicle's heading (q_heading * q_gimbal). Telemetry heading and gimbal
+    yaw are read later and lag a turn, so they never overrule q; they are used only without q.
     """
     heading = snap.heading_deg
     if isinstance(q, list) and len(q) == 4 and all(isinstance(v, int | float) for v in q) and any(q):
@@ -423,10 +423,6 @@ def _camera_attitude(q: object, snap: Snapshot, gimbal_yaw_deg: float) -> tuple[
             # the capture while the vehicle turns between lawnmower lines).
             yaw = image_top_heading_deg(q)
             roll = 0.0
-        if math.isfinite(heading):
-            earth = heading + gimbal_yaw_deg
-            if abs(angle_diff_deg(yaw, earth)) > 45.0 and abs(angle_diff_deg(yaw, gimbal_yaw_deg)) < 45.0:
-                yaw = heading + yaw
         return roll, pitch, yaw
     yaw = heading + gimbal_yaw_deg if math.isfinite(heading) else math.nan
     return snap.gimbal_roll_deg, snap.gimbal_pitch_deg, yaw

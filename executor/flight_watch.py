@@ -89,7 +89,8 @@ class WatchSteps(FlightState):
         distance = distance_m(snap.latitude_deg, snap.longitude_deg, item.x, item.y)
         previous = next((it for it in reversed(self.raw[:seq]) if it.is_position), None)
         leg = leg_time_s(previous, item, self.survey)
-        return self._stall.update(now=time.monotonic(), target_seq=seq, distance_m=distance, leg_time_s=leg)
+        return self._stall.update(
+            now=time.monotonic(), vehicle_s=snap.boot_s, target_seq=seq, distance_m=distance, leg_time_s=leg)
 
     def _check_stall(self) -> None:
         snap = self.link.snapshot

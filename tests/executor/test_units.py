@@ -480,6 +480,67 @@ def test_nadir_capture_heading_comes_from_the_quaternion_not_lagging_telemetry(t
     assert abs((yaw - true_heading + 180.0) % 360.0 - 180.0) < 0.01
 
 
+@pytest.mark.parametrize("telemetry_gimbal_yaw", [-130.0, -90.0, 0.0, 60.0])
+def test_an_oblique_capture_keeps_the_quaternions_earth_yaw_whatever_lagging_telemetry_says(
+    telemetry_gimbal_yaw: float,
+) -> None:
+    """A wall photo taken at 270 deg while the heading telemetry still says 349 (a turn, read late
+    under load) and the gimbal telemetry is stale: q is earth-frame on PX4 (CameraFeedback), so
+    the geotag's yaw is q's 270, not the heading plus q's yaw (259 deg, seen in CI)."""
+    from executor.flight_captures import _camera_attitude
+    from executor.link import Snapshot
+    from simulator.gimbal_camera import euler_to_quaternion
+
+    q = [float(v) for v in euler_to_quaternion(0.0, math.radians(-10.0), math.radians(270.0))]
+    lagging = Snapshot(heading_deg=349.0, gimbal_yaw_deg=telemetry_gimbal_yaw)
+    _, pitch, yaw = _camera_attitude(q, lagging, telemetry_gimbal_yaw)
+    assert pitch == pytest.approx(-10.0, abs=0.01)
+    assert abs((yaw - 270.0 + 180.0) % 360.0 - 180.0) < 0.01
+
+
+def test_one_position_read_before_its_reached_message_does_not_send_a_flight_home() -> None:
+    """CI on 2 cores at 20x: a position read before MISSION_ITEM_REACHED put the vehicle 10 m
+    past a waypoint it had reached; the watch took that one sample for a runaway. A runaway
+    that goes on (PX4 run 3) is still caught within the confirmation window."""
+    from executor.watchdog import StallWatch
+
+    watch = StallWatch(growth_m=5.0, min_s=30.0, confirm_s=2.0)
+    assert watch.update(now=0.0, vehicle_s=0.0, target_seq=4, distance_m=12.0, leg_time_s=3.0) is None
+    assert watch.update(now=0.4, vehicle_s=8.0, target_seq=4, distance_m=0.8, leg_time_s=3.0) is None
+    assert watch.update(now=0.5, vehicle_s=10.0, target_seq=4, distance_m=10.0, leg_time_s=3.0) is None
+    assert watch.update(now=0.6, vehicle_s=12.0, target_seq=5, distance_m=6.0, leg_time_s=3.0) is None
+    for k in range(1, 30):  # a real runaway from item 5, at the wall's pace
+        why = watch.update(now=0.6 + 0.1 * k, vehicle_s=12.0 + 0.1 * k, target_seq=5, distance_m=6.0 + k, leg_time_s=30.0)
+        if why is not None:
+            break
+    assert why is not None and why.startswith("moving away from item 5"), why
+    first_away = 6  # 6 + k m is the first distance beyond the closest 6 m plus 5 m
+    assert 2.0 <= 0.1 * (k - first_away) < 2.2, k
+
+
+@pytest.mark.parametrize(("wall_per_vehicle_s", "limit_on"), [(0.05, "wall"), (3.0, "vehicle")])
+def test_no_progress_needs_the_leg_overrun_on_the_executors_and_the_vehicles_clock(
+    wall_per_vehicle_s: float, limit_on: str
+) -> None:
+    """The simulator at 20x (0.05 wall s per vehicle s) and PX4 SITL in lockstep on a loaded
+    machine (3 wall s per vehicle s): an item not reached for 30 s counts as stalled only once 30 s
+    have passed on both clocks, as they would for a real vehicle."""
+    from executor.watchdog import StallWatch
+
+    watch = StallWatch(growth_m=5.0, min_s=30.0, confirm_s=2.0)
+    assert watch.update(now=0.0, vehicle_s=0.0, target_seq=3, distance_m=9.0, leg_time_s=4.0) is None
+    stalled_at = None
+    for k in range(1, 1000):  # 0.1 s steps of the slower clock
+        slow = 0.1 * k
+        wall, vehicle = (slow, slow / wall_per_vehicle_s) if limit_on == "wall" else (slow * wall_per_vehicle_s, slow)
+        if watch.update(now=wall, vehicle_s=vehicle, target_seq=3, distance_m=9.0, leg_time_s=4.0):
+            stalled_at = (wall, vehicle)
+            break
+    assert stalled_at is not None
+    slower = stalled_at[0] if limit_on == "wall" else stalled_at[1]
+    assert 30.0 < slower < 30.5, stalled_at
+
+
 def test_run_survey_json_keeps_the_site_file_relative(tmp_path: Path) -> None:
     """A run's survey.json names its site relative to the run folder (missions' writer), not absolute.
 
