@@ -114,14 +114,10 @@ def plan_poses(site: Path, geo: SiteGeometry, plans: tuple[str, ...]) -> dict[st
 
 
 # ----------------------------------------------------------------------------- measuring
-def check_options(ideal: bool, priors: list[str]) -> CheckOptions:
+def check_options(ideal: bool, priors: list[str], seed: int = CHECK_SEED) -> CheckOptions:
     """The reconstruction check's options: realistic (its defaults) or ideal, every priors mode asked."""
     mode = "both" if len(priors) > 1 else priors[0]
-    return (
-        CheckOptions.ideal_mode(priors=mode, seed=CHECK_SEED)
-        if ideal
-        else CheckOptions(priors=mode, seed=CHECK_SEED)
-    )
+    return CheckOptions.ideal_mode(priors=mode, seed=seed) if ideal else CheckOptions(priors=mode, seed=seed)
 
 
 def _row(m: MappingFigures) -> dict[str, Any]:
@@ -163,9 +159,9 @@ def measure_plan(
         poses,
         out,
         width_px=args.width,
-        settings=SfmSettings(seed=SFM_SEED, max_num_features=args.features),
+        settings=SfmSettings(seed=args.sfm_seed, max_num_features=args.features),
         poses_from="bench",
-        options=check_options(args.ideal, args.priors),
+        options=check_options(args.ideal, args.priors, args.check_seed),
         textures=textures,
     )
     return {
@@ -380,6 +376,15 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help="no rendering or SfM: each plan's coverage against the site's bound (seconds to minutes a site)",
     )
+    parser.add_argument(
+        "--check-seed",
+        type=int,
+        default=CHECK_SEED,
+        help=f"the check's seed: textures, execution error, GNSS error, sensor noise (default {CHECK_SEED})",
+    )
+    parser.add_argument(
+        "--sfm-seed", type=int, default=SFM_SEED, help=f"pycolmap's random seed (default {SFM_SEED})"
+    )
     return parser.parse_args(argv)
 
 
@@ -428,8 +433,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         args.keep = args.keep or tmp / "runs"
         meta = {
-            "sfm_seed": SFM_SEED,
-            "check_seed": CHECK_SEED,
+            "sfm_seed": args.sfm_seed,
+            "check_seed": args.check_seed,
             "width_px": args.width,
             "max_features": args.features,
             "ideal": args.ideal,
@@ -438,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
             "coverage_only": args.coverage_only,
         }
         print(
-            f"bench_reconstruction: seeds sfm={SFM_SEED} check={CHECK_SEED}; width {args.width} px; "
+            f"bench_reconstruction: seeds sfm={args.sfm_seed} check={args.check_seed}; width {args.width} px; "
             f"{args.features} features; "
             f"{'ideal' if args.ideal else 'realistic'} check; priors {', '.join(args.priors)}",
             file=sys.stderr,

@@ -12,8 +12,9 @@ must hold on both. A real vehicle keeps the wall's pace, so the two agree. A sim
 not: PX4 SITL in lockstep slows down on a loaded machine, where the executor's clock alone would
 call ordinary legs stalled; the project's simulator runs 20x faster, where the vehicle's clock
 alone would. The confirmation window is there because position and MISSION_ITEM_REACHED come on
-separate streams: a position read before the item's REACHED (CI on 2 cores, 20x) put the vehicle
-metres past a waypoint it had already reached, and that one sample sent a flight home.
+separate streams: a position read before its item's REACHED puts the vehicle past a waypoint it
+has already reached (10 m at the simulator's 20x), and one such sample would send a flight home
+(likely what happened once in CI on 2 cores, in drift and gusts).
 
 >>> watch = StallWatch(growth_m=5.0, min_s=30.0, confirm_s=2.0)
 >>> watch.update(now=0.0, vehicle_s=0.0, target_seq=5, distance_m=20.0, leg_time_s=8.0) is None

@@ -499,9 +499,10 @@ def test_an_oblique_capture_keeps_the_quaternions_earth_yaw_whatever_lagging_tel
 
 
 def test_one_position_read_before_its_reached_message_does_not_send_a_flight_home() -> None:
-    """CI on 2 cores at 20x: a position read before MISSION_ITEM_REACHED put the vehicle 10 m
-    past a waypoint it had reached; the watch took that one sample for a runaway. A runaway
-    that goes on (PX4 run 3) is still caught within the confirmation window."""
+    """At the simulator's 20x a position read before MISSION_ITEM_REACHED puts the vehicle 10 m
+    past a waypoint it has reached; one such sample must not count as a runaway (a flight in CI
+    on 2 cores was sent home as stalled). A runaway that goes on (PX4 run 3) is still caught,
+    once the confirmation window has passed."""
     from executor.watchdog import StallWatch
 
     watch = StallWatch(growth_m=5.0, min_s=30.0, confirm_s=2.0)
