@@ -443,7 +443,8 @@ def main(argv: list[str] | None = None) -> int:
             "coverage_only": args.coverage_only,
         }
         print(
-            f"bench_reconstruction: seeds sfm={args.sfm_seed} check={args.check_seed}; width {args.width} px; "
+            f"bench_reconstruction: seeds sfm={args.sfm_seed} check={args.check_seed}; "
+            f"width {args.width} px; "
             f"{args.features} features; "
             f"{'ideal' if args.ideal else 'realistic'} check; priors {', '.join(args.priors)}",
             file=sys.stderr,

@@ -90,7 +90,8 @@ class WatchSteps(FlightState):
         previous = next((it for it in reversed(self.raw[:seq]) if it.is_position), None)
         leg = leg_time_s(previous, item, self.survey)
         return self._stall.update(
-            now=time.monotonic(), vehicle_s=snap.boot_s, target_seq=seq, distance_m=distance, leg_time_s=leg)
+            now=time.monotonic(), vehicle_s=snap.boot_s, target_seq=seq, distance_m=distance, leg_time_s=leg
+        )
 
     def _check_stall(self) -> None:
         snap = self.link.snapshot

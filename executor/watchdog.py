@@ -77,7 +77,13 @@ class StallWatch:
         self.since = _Instant(now, vehicle_s)
 
     def update(
-        self, *, now: float, vehicle_s: float = math.nan, target_seq: int, distance_m: float, leg_time_s: float
+        self,
+        *,
+        now: float,
+        vehicle_s: float = math.nan,
+        target_seq: int,
+        distance_m: float,
+        leg_time_s: float,
     ) -> str | None:
         """One look at the target at ``now`` (executor s) / ``vehicle_s``; why it stalled, or None."""
         instant = _Instant(now, vehicle_s)

@@ -511,7 +511,8 @@ def test_one_position_read_before_its_reached_message_does_not_send_a_flight_hom
     assert watch.update(now=0.5, vehicle_s=10.0, target_seq=4, distance_m=10.0, leg_time_s=3.0) is None
     assert watch.update(now=0.6, vehicle_s=12.0, target_seq=5, distance_m=6.0, leg_time_s=3.0) is None
     for k in range(1, 30):  # a real runaway from item 5, at the wall's pace
-        why = watch.update(now=0.6 + 0.1 * k, vehicle_s=12.0 + 0.1 * k, target_seq=5, distance_m=6.0 + k, leg_time_s=30.0)
+        t = 0.1 * k
+        why = watch.update(now=0.6 + t, vehicle_s=12.0 + t, target_seq=5, distance_m=6.0 + k, leg_time_s=30.0)
         if why is not None:
             break
     assert why is not None and why.startswith("moving away from item 5"), why
@@ -533,7 +534,10 @@ def test_no_progress_needs_the_leg_overrun_on_the_executors_and_the_vehicles_clo
     stalled_at = None
     for k in range(1, 1000):  # 0.1 s steps of the slower clock
         slow = 0.1 * k
-        wall, vehicle = (slow, slow / wall_per_vehicle_s) if limit_on == "wall" else (slow * wall_per_vehicle_s, slow)
+        if limit_on == "wall":
+            wall, vehicle = slow, slow / wall_per_vehicle_s
+        else:
+            wall, vehicle = slow * wall_per_vehicle_s, slow
         if watch.update(now=wall, vehicle_s=vehicle, target_seq=3, distance_m=9.0, leg_time_s=4.0):
             stalled_at = (wall, vehicle)
             break
