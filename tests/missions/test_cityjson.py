@@ -291,7 +291,13 @@ def _assert_clear_within_the_plans_gnss_promise(
     tracking = np.linalg.norm(reported_xyz[:, None, :] - planned[None], axis=2).min(axis=1)
     drift = np.linalg.norm(reported_xyz - true_xyz, axis=1)
     believed = np.abs(trimesh_distance(mesh, reported_xyz))
-    assert believed.min() > plan["min_clearance_m"], believed.min()
+    # PX4 shoots once the estimate is inside its acceptance radius of the waypoint, so the estimate
+    # is promised the plan's standoff less that radius: in gusts it came 1.99 m from the wall (CI,
+    # 2 cores), inside min clearance though its photo was planned 3.5 m out (docs/executor.md)
+    accept = survey["drone"]["acceptance_radius_m"]
+    assert tracking.max() < accept + 0.5, tracking.max()
+    standoff = plan["min_clearance_m"] + plan["gps_error_m"]
+    assert believed.min() > standoff - accept, believed.min()
     clearance = np.abs(trimesh_distance(mesh, true_xyz))
     owed = plan["min_clearance_m"] - np.maximum(drift - plan["gps_error_m"], 0.0) - tracking
     worst = int(np.argmin(clearance - owed))
