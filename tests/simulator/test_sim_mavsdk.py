@@ -559,15 +559,20 @@ def test_captured_relative_altitude_is_the_height_over_the_ground_not_over_home(
                 await c.wait_for(lambda: bool(sim.state()["mission_finished"]), 40, "mission finished")
                 await c.wait_for(lambda: len(c.captures) >= 2, 5, "two CAMERA_IMAGE_CAPTURED")
                 truth = [r for r in sim.truth() if r["event"] == "capture"]
+                errors = []
                 for cap, true in zip(c.captures, truth, strict=True):
                     assert cap["relative_alt"] / 1000 == pytest.approx(true["rel_alt"], abs=0.002)
                     estimate_error = cap["alt"] / 1000 - true["alt_amsl"]
-                    assert abs(estimate_error) > 0.1  # the estimate is off (this seed) ...
-                    # ... and relative_alt does not carry it, as it would above home
-                    assert abs(cap["relative_alt"] / 1000 - (cap["alt"] / 1000 - 489.6)) > 0.1
+                    errors.append(abs(estimate_error))
+                    # relative_alt does not carry the estimate's error, as a height above home would
+                    # (the ground is flat at home's 489.6 m): they differ by exactly that error,
+                    # whatever its size (under load the seeded noise is drawn at other ticks)
+                    above_home = cap["alt"] / 1000 - 489.6
+                    assert above_home - cap["relative_alt"] / 1000 == pytest.approx(estimate_error, abs=0.005)
                     # the truth log keeps both as sent: tests tie a geotag (its AMSL from `alt`) to
                     # its image by them
                     assert cap["alt"] / 1000 == pytest.approx(true["reported_alt_amsl"], abs=0.001)
                     assert cap["relative_alt"] / 1000 == pytest.approx(true["reported_rel_alt"], abs=0.001)
+                assert max(errors) > 0.02  # the estimate is off (SIH noise), so the check has teeth
 
     run(body())
