@@ -112,8 +112,7 @@ class CaptureSteps(FlightState):
         rel = planned_height_m(self.survey, float(f["altitude_amsl_m"] or 0.0))
         if lat == 0.0 and lon == 0.0:
             lat, lon, rel = snap.latitude_deg, snap.longitude_deg, snap.relative_altitude_m
-        gimbal_yaw = snap.gimbal_yaw_deg if math.isfinite(snap.gimbal_yaw_deg) else 0.0
-        _, _, cam_yaw = _camera_attitude(cap.fields.get("q"), snap, gimbal_yaw)
+        _, _, cam_yaw = _camera_attitude(cap.fields.get("q"), snap)
         return CaptureView(lat, lon, rel, cam_yaw)
 
     def _photo_for(self, cap: Capture, index: int | None) -> PhotoSlot | None:
@@ -300,8 +299,7 @@ class CaptureSteps(FlightState):
             amsl = float(f["altitude_amsl_m"] or 0.0)
             rel = planned_height_m(self.survey, amsl)
         heading = snap.heading_deg
-        gimbal_yaw = snap.gimbal_yaw_deg if math.isfinite(snap.gimbal_yaw_deg) else 0.0
-        cam_roll, cam_pitch, cam_yaw = _camera_attitude(cap.fields.get("q"), snap, gimbal_yaw)
+        cam_roll, cam_pitch, cam_yaw = _camera_attitude(cap.fields.get("q"), snap)
         measured = math.isfinite(cam_pitch)
         pitch = cam_pitch if measured else 0.0
         wp = self.raw[wp_seq]
@@ -406,7 +404,7 @@ GIMBAL_LOCK_PITCH_DEG = 85.0  # |pitch| beyond which a quaternion's yaw is not u
 NADIR_PITCH_DEG = 80.0  # planned |pitch| from which a photo counts as nadir (roof lawnmower)
 
 
-def _camera_attitude(q: object, snap: Snapshot, gimbal_yaw_deg: float) -> tuple[float, float, float]:
+def _camera_attitude(q: object, snap: Snapshot) -> tuple[float, float, float]:
     """(roll, pitch, yaw) of the camera at the capture, degrees (NaN = unknown).
 
     CAMERA_IMAGE_CAPTURED.q is the camera's attitude at the shot, the best source, and always in
@@ -414,7 +412,6 @@ def _camera_attitude(q: object, snap: Snapshot, gimbal_yaw_deg: float) -> tuple[
     turns any other by the vehicle's heading (q_heading * q_gimbal). Telemetry heading and gimbal
     yaw are read later and lag a turn, so they never overrule q; they are used only without q.
     """
-    heading = snap.heading_deg
     if isinstance(q, list) and len(q) == 4 and all(isinstance(v, int | float) for v in q) and any(q):
         roll, pitch, yaw = quaternion_to_euler_deg(q)
         if abs(pitch) > GIMBAL_LOCK_PITCH_DEG:
@@ -424,5 +421,7 @@ def _camera_attitude(q: object, snap: Snapshot, gimbal_yaw_deg: float) -> tuple[
             yaw = image_top_heading_deg(q)
             roll = 0.0
         return roll, pitch, yaw
-    yaw = heading + gimbal_yaw_deg if math.isfinite(heading) else math.nan
+    heading = snap.heading_deg
+    gimbal_yaw = snap.gimbal_yaw_deg if math.isfinite(snap.gimbal_yaw_deg) else 0.0
+    yaw = heading + gimbal_yaw if math.isfinite(heading) else math.nan
     return snap.gimbal_roll_deg, snap.gimbal_pitch_deg, yaw

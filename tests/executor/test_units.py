@@ -475,7 +475,7 @@ def test_nadir_capture_heading_comes_from_the_quaternion_not_lagging_telemetry(t
     from executor.link import Snapshot
 
     lagging = Snapshot(heading_deg=(true_heading - 24.0) % 360.0)
-    _, pitch, yaw = _camera_attitude(_nadir_quaternion(true_heading), lagging, 0.0)
+    _, pitch, yaw = _camera_attitude(_nadir_quaternion(true_heading), lagging)
     assert pitch == pytest.approx(-90.0, abs=0.01)
     assert abs((yaw - true_heading + 180.0) % 360.0 - 180.0) < 0.01
 
@@ -493,7 +493,7 @@ def test_an_oblique_capture_keeps_the_quaternions_earth_yaw_whatever_lagging_tel
 
     q = [float(v) for v in euler_to_quaternion(0.0, math.radians(-10.0), math.radians(270.0))]
     lagging = Snapshot(heading_deg=349.0, gimbal_yaw_deg=telemetry_gimbal_yaw)
-    _, pitch, yaw = _camera_attitude(q, lagging, telemetry_gimbal_yaw)
+    _, pitch, yaw = _camera_attitude(q, lagging)
     assert pitch == pytest.approx(-10.0, abs=0.01)
     assert abs((yaw - 270.0 + 180.0) % 360.0 - 180.0) < 0.01
 
