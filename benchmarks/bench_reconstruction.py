@@ -139,6 +139,7 @@ def _row(m: MappingFigures) -> dict[str, Any]:
     for t in THRESHOLDS_M:
         c = m.at(t)
         row[f"wall_{t:g}"], row[f"roof_{t:g}"] = c.walls, c.roofs
+    row["by_triangulation"] = [b.model_dump() for b in m.accuracy_by_triangulation]
     return row
 
 
@@ -232,6 +233,24 @@ def coverage_lines(results: dict[str, Any]) -> str:
                 f"bound {_pct(bound['wall_ge3'])} %, gap {gap:.1f} pts (goal <= 3); "
                 f"roof by >=3 {_pct(c['roof_ge3'])} %"
             )
+    return "\n".join(lines)
+
+
+def triangulation_lines(results: dict[str, Any]) -> str:
+    """Per site, plan and priors mode: the share and the accuracy p90 of the points in each
+    triangulation band (``reconstruction.measure.TRIANGULATION_BANDS_DEG``): where the error is."""
+    lines = []
+    for site, plans in results.items():
+        for plan, e in _plans(plans).items():
+            for priors, r in e.get("runs", {}).items():
+                bands = r.get("by_triangulation") or []
+                if not bands:
+                    continue
+                parts = [
+                    f"{b['lo_deg']:g}-{b['hi_deg']:g} deg {_pct(b['share'])} % (p90 {_cm(b['accuracy_p90_m'])} cm)"
+                    for b in bands
+                ]
+                lines.append(f"{site} {plan} (priors {priors}) points by triangulation angle: " + ", ".join(parts))
     return "\n".join(lines)
 
 
@@ -408,7 +427,12 @@ def _emit(results: dict[str, Any], meta: dict[str, Any], args: argparse.Namespac
     blob = {"meta": meta, "sites": results}
     if args.out is not None:
         args.out.write_text(json.dumps(blob, indent=1) + "\n", encoding="utf-8")
-    text = table(results) + "\n\n```\n" + summary(results) + "\n" + coverage_lines(results) + "\n```"
+    text = (
+        table(results)
+        + "\n\n```\n"
+        + "\n".join(x for x in (summary(results), coverage_lines(results), triangulation_lines(results)) if x)
+        + "\n```"
+    )
     if args.coverage_only or meta.get("coverage_only"):
         text = coverage_lines(results)
     if args.markdown is not None:

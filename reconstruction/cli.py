@@ -16,6 +16,9 @@ from reconstruction.texture import TEXTURES
 __all__ = ["options_from_args", "register", "summary_lines"]
 
 
+WEAK_TRIANGULATION_DEG = 10.0  # points seen under less are named in the summary (photos with little baseline)
+
+
 def _pct(share: float | None) -> str:
     return "-" if share is None else f"{100 * share:.1f} %"
 
@@ -34,6 +37,13 @@ def _mapping_lines(report: ReconstructionReport, f: MappingFigures) -> list[str]
         f"    accuracy of {f.points} points: mean {_cm(f.accuracy_mean_m)}, "
         f"median {_cm(f.accuracy_median_m)}, p90 {_cm(f.accuracy_p90_m)}, p95 {_cm(f.accuracy_p95_m)}",
     ]
+    weak = [b for b in f.accuracy_by_triangulation if b.hi_deg <= WEAK_TRIANGULATION_DEG and b.points]
+    if weak:
+        share = sum(b.share or 0.0 for b in weak)
+        lines.append(
+            f"    points triangulated under {WEAK_TRIANGULATION_DEG:g} deg: {_pct(share)}"
+            + "".join(f"; {b.lo_deg:g}-{b.hi_deg:g} deg p90 {_cm(b.accuracy_p90_m)}" for b in weak)
+        )
     for c in f.completeness:
         lines.append(
             f"    completeness within {c.tolerance_m:g} m: all {_pct(c.all)}, walls {_pct(c.walls)}, "

@@ -9,7 +9,9 @@
 * **accuracy** (the paper's measure): distance of each reconstructed point of the building
   (inside its bounding box grown by ``ACCURACY_MARGIN_M``) to the nearest true surface of the
   scene; mean, RMS, 90th and 95th percentile, plus robust figures (the median, and the RMS over points
-  seen in at least 3 photos), because a few two-view points far off drive the RMS.
+  seen in at least 3 photos), because a few two-view points far off drive the RMS; and the same
+  broken down by each point's triangulation angle (``TRIANGULATION_BANDS_DEG``): points seen
+  only from photos close together (turned in place) are the error's usual source.
 * **completeness**: the share of wall and roof samples (every 0.25 m, see ``reconstruction.truth``)
   with a reconstructed point within each of ``COMPLETENESS_TOLERANCES_M`` (0.05 / 0.1 / 0.2 /
   0.5 m, the thresholds of UrbanScene3D-style benchmarks), walls, roofs and all, per level; and
@@ -36,7 +38,9 @@ __all__ = [
     "COMPLETENESS_TOLERANCES_M",
     "COMPLETENESS_TOLERANCE_M",
     "SURFACE_DISTANCE_CAP_M",
+    "TRIANGULATION_BANDS_DEG",
     "Accuracy",
+    "BandAccuracy",
     "Completeness",
     "accuracy",
     "camera_errors",
@@ -50,6 +54,21 @@ COMPLETENESS_TOLERANCES_M = (0.05, 0.1, 0.2, 0.5)
 ACCURACY_MARGIN_M = 1.0  # points this far outside the building's box are not the building's
 MIN_TRACK_ROBUST = 3
 SURFACE_DISTANCE_CAP_M = 5.0  # a surface with no point near it counts this far, so one gap cannot dominate
+# triangulation-angle bands (deg): under 5 and 5-10 are weak (Smith et al. 2018 centre their
+# triangulation score on 11.25 deg), 10-20 fair, 20 and over good
+TRIANGULATION_BANDS_DEG = (0.0, 5.0, 10.0, 20.0, 180.0)
+
+
+@dataclass(frozen=True)
+class BandAccuracy:
+    """The accuracy of the points whose widest triangulation angle is in [lo_deg, hi_deg)."""
+
+    lo_deg: float
+    hi_deg: float
+    points: int
+    share: float  # of the building's points
+    median_m: float
+    p90_m: float
 
 
 @dataclass(frozen=True)
@@ -64,6 +83,7 @@ class Accuracy:
     median_m: float
     rms_3view_m: float
     points_3view: int
+    by_triangulation: tuple[BandAccuracy, ...]
 
 
 @dataclass(frozen=True)
@@ -96,11 +116,27 @@ def camera_errors(
     return np.concatenate(errors) if errors else np.zeros(0)
 
 
-def _aligned_points(models: Sequence[SfmModel]) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+def _aligned_points(models: Sequence[SfmModel]) -> tuple[FloatArray, npt.NDArray[np.int64], FloatArray]:
+    """The aligned models' points, their track lengths and their triangulation angles."""
     aligned = [m for m in models if m.aligned]
     if not aligned:
-        return np.zeros((0, 3)), np.zeros(0, np.int64)
-    return np.concatenate([m.points for m in aligned]), np.concatenate([m.track_lengths for m in aligned])
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0)
+    return (
+        np.concatenate([m.points for m in aligned]),
+        np.concatenate([m.track_lengths for m in aligned]),
+        np.concatenate([m.triangulation_deg for m in aligned]),
+    )
+
+
+def _bands(distance: FloatArray, angles: FloatArray) -> tuple[BandAccuracy, ...]:
+    """The accuracy per triangulation band (NaN figures where a band has no point)."""
+    out = []
+    for lo, hi in zip(TRIANGULATION_BANDS_DEG[:-1], TRIANGULATION_BANDS_DEG[1:], strict=True):
+        d = distance[(angles >= lo) & (angles < hi)]
+        _, _, p90, _, median = _nan_stats(d)
+        share = len(d) / len(distance) if len(distance) else float("nan")
+        out.append(BandAccuracy(lo, hi, len(d), share, median, p90))
+    return tuple(out)
 
 
 def _nan_stats(values: FloatArray) -> tuple[float, float, float, float, float]:
@@ -118,10 +154,10 @@ def _nan_stats(values: FloatArray) -> tuple[float, float, float, float, float]:
 
 def accuracy(models: Sequence[SfmModel], truth: GroundTruth) -> Accuracy:
     """Point-to-surface distances of the building's reconstructed points."""
-    points, tracks = _aligned_points(models)
+    points, tracks, angles = _aligned_points(models)
     low, high = truth.building_bounds[0] - ACCURACY_MARGIN_M, truth.building_bounds[1] + ACCURACY_MARGIN_M
     inside = np.all((points >= low) & (points <= high), axis=1)
-    points, tracks = points[inside], tracks[inside]
+    points, tracks, angles = points[inside], tracks[inside], angles[inside]
     if len(points):
         _, distance, _ = trimesh.proximity.closest_point(truth.scene_mesh, points)  # type: ignore[no-untyped-call]
         distance = np.asarray(distance, dtype=float)
@@ -130,7 +166,7 @@ def accuracy(models: Sequence[SfmModel], truth: GroundTruth) -> Accuracy:
     mean, rms, p90, p95, median = _nan_stats(distance)
     robust = distance[tracks >= MIN_TRACK_ROBUST]
     rms3 = float(np.sqrt((robust**2).mean())) if len(robust) else float("nan")
-    return Accuracy(len(distance), mean, rms, p90, p95, median, rms3, len(robust))
+    return Accuracy(len(distance), mean, rms, p90, p95, median, rms3, len(robust), _bands(distance, angles))
 
 
 def _share(mask: npt.NDArray[np.bool_], reached: npt.NDArray[np.bool_]) -> float:
@@ -145,7 +181,7 @@ def completeness(
 ) -> tuple[Completeness, ...]:
     """Which wall and roof samples have a reconstructed point within each of ``tolerances_m``."""
     samples = truth.samples
-    points, _ = _aligned_points(models)
+    points, _, _ = _aligned_points(models)
     if len(points):
         distance, _ = cKDTree(points).query(samples.points, distance_upper_bound=SURFACE_DISTANCE_CAP_M)
         distance = np.minimum(distance, SURFACE_DISTANCE_CAP_M)

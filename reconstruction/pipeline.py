@@ -41,6 +41,7 @@ from reconstruction.report import (
     MappingFigures,
     ReconstructionReport,
     RenderSettings,
+    TriangulationBand,
 )
 from reconstruction.sfm import PRIOR_STDDEV_M, SfmModel, SfmSettings, run_sfm
 from reconstruction.truth import SAMPLE_SPACING_M, GroundTruth, load_truth
@@ -143,6 +144,17 @@ def mapping_figures(
         accuracy_rms_m=_none_if_nan(acc.rms_m),
         accuracy_rms_3view_m=_none_if_nan(acc.rms_3view_m),
         points_3view=acc.points_3view,
+        accuracy_by_triangulation=[
+            TriangulationBand(
+                lo_deg=b.lo_deg,
+                hi_deg=b.hi_deg,
+                points=b.points,
+                share=_none_if_nan(b.share),
+                accuracy_median_m=_none_if_nan(b.median_m),
+                accuracy_p90_m=_none_if_nan(b.p90_m),
+            )
+            for b in acc.by_triangulation
+        ],
         completeness=[_completeness_figures(c, truth) for c in comps],
         surface_distance_mean_m=_none_if_nan(comps[0].surface_distance_mean_m) if comps else None,
     )

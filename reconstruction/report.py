@@ -19,6 +19,7 @@ __all__ = [
     "MappingFigures",
     "ReconstructionReport",
     "RenderSettings",
+    "TriangulationBand",
 ]
 
 
@@ -42,6 +43,17 @@ class CompletenessFigures(_Frozen):
     walls: float | None
     roofs: float | None
     levels: list[LevelCompleteness]
+
+
+class TriangulationBand(_Frozen):
+    """The accuracy of the points whose widest triangulation angle is in [lo_deg, hi_deg)."""
+
+    lo_deg: float
+    hi_deg: float
+    points: int
+    share: float | None = Field(description="of the building's points")
+    accuracy_median_m: float | None
+    accuracy_p90_m: float | None
 
 
 class MappingFigures(_Frozen):
@@ -69,6 +81,11 @@ class MappingFigures(_Frozen):
     accuracy_rms_m: float | None
     accuracy_rms_3view_m: float | None = Field(description="RMS over points seen in >= 3 photos")
     points_3view: int
+    accuracy_by_triangulation: list[TriangulationBand] = Field(
+        default_factory=list,
+        description="the accuracy by each point's widest angle between two of its views (reports "
+        "before 2026-12-25 have none)",
+    )
     completeness: list[CompletenessFigures] = Field(description="at 0.05, 0.1, 0.2 and 0.5 m")
     surface_distance_mean_m: float | None = Field(
         description="mean distance from the true wall and roof to the nearest point (capped at 5 m): "

@@ -40,6 +40,7 @@ __all__ = [
     "SfmModel",
     "SfmSettings",
     "run_sfm",
+    "widest_angles_deg",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -82,6 +83,7 @@ class SfmModel:
     camera_centres: FloatArray  # (M, 3), in the measuring frame
     points: FloatArray  # (P, 3), in the measuring frame
     track_lengths: npt.NDArray[np.int64]  # (P,) views per point
+    triangulation_deg: FloatArray  # (P,) the widest angle between two of a point's views
     aligned: bool  # False: fewer than 3 photos could be aligned, left in its own frame
     georeferenced_centres: FloatArray  # (M, 3) after alignment to the priors (NaN: that failed)
 
@@ -187,8 +189,45 @@ def _model(
     xyz = np.array([p.xyz for p in points], dtype=float).reshape(-1, 3)
     tracks = np.array([p.track.length() for p in points], dtype=np.int64)
     return SfmModel(
-        tuple(img.name for img in images), _centres(reconstruction), xyz, tracks, aligned, geo_centres
+        tuple(img.name for img in images),
+        _centres(reconstruction),
+        xyz,
+        tracks,
+        _triangulation_angles(reconstruction, xyz),
+        aligned,
+        geo_centres,
     )
+
+
+def widest_angles_deg(points: FloatArray, tracks: Sequence[npt.NDArray[np.int64]], centres: FloatArray) -> FloatArray:
+    """Each point's widest angle (degrees) between the rays to two of the cameras that see it
+    (``tracks[i]``: rows of ``centres``); 0 for a point seen from fewer than two.
+
+    Why: a point's error grows as its views close up (a baseline of 1 m at 10 m is 6 deg), and
+    photos turned in place see the same points with no baseline at all; COLMAP keeps points down
+    to 1.5 deg (``filter_min_tri_angle``). The benchmark breaks its accuracy down by this angle
+    to say where a plan's error is."""
+    out = np.zeros(len(points))
+    for n, rows in enumerate(tracks):
+        if len(rows) < 2:
+            continue
+        rays = centres[rows] - points[n]
+        rays /= np.linalg.norm(rays, axis=1)[:, None]
+        out[n] = float(np.degrees(np.arccos(np.clip((rays @ rays.T).min(), -1.0, 1.0))))
+    return out
+
+
+def _triangulation_angles(reconstruction: Any, xyz: FloatArray) -> FloatArray:
+    """``widest_angles_deg`` of a pycolmap model's points, in its own frame (an angle does not
+    change under the similarity that aligns the model)."""
+    posed = [(i, img) for i, img in reconstruction.images.items() if img.has_pose]
+    row_of = {i: r for r, (i, _) in enumerate(posed)}
+    centres = np.array([img.projection_center() for _, img in posed], dtype=float).reshape(-1, 3)
+    tracks = [
+        np.array([row_of[e.image_id] for e in p.track.elements if e.image_id in row_of], dtype=np.int64)
+        for p in reconstruction.points3D.values()
+    ]
+    return widest_angles_deg(xyz, tracks, centres)
 
 
 def run_sfm(

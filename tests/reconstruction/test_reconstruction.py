@@ -213,8 +213,14 @@ def test_a_uniform_ring_reconstructs_in_one_model_in_the_realistic_check(tmp_pat
         assert figures.camera_error_median_m is not None and figures.camera_error_median_m < 0.1
         # the priors are metres off: aligned to them alone, the cameras are too
         assert figures.georeference_error_median_m is not None and figures.georeference_error_median_m > 0.3
+        bands = figures.accuracy_by_triangulation
+        assert [(b.lo_deg, b.hi_deg) for b in bands] == [(0, 5), (5, 10), (10, 20), (20, 180)]
+        assert sum(b.points for b in bands) == figures.points  # every building point in one band
+        # 48 photos 7.5 deg apart round the box: most points are seen across 20 deg or more
+        assert bands[-1].share is not None and bands[-1].share > 0.5, bands
     saved = json.loads((tmp_path / "rec" / "reconstruction.json").read_text(encoding="utf-8"))
     assert [c["tolerance_m"] for c in saved["results"][0]["completeness"]] == [0.05, 0.1, 0.2, 0.5]
+    assert len(saved["results"][0]["accuracy_by_triangulation"]) == 4
     assert len(list((tmp_path / "rec" / "images").glob("*.jpg"))) == 48
 
 
@@ -500,3 +506,38 @@ def test_running_out_of_memory_is_one_line_not_a_traceback(tmp_path: Path) -> No
     assert done.stderr.strip().splitlines()[-1] == (
         "archcapture reconstruct: error: out of memory (a smaller site or --width may fit)"
     )
+
+
+def test_a_points_triangulation_angle_is_its_widest_pair_of_views() -> None:
+    """Three cameras 10 m from a point: two 1 m apart (5.7 deg) and one 10 m off to the side
+    (45 deg from the first); a point seen by one camera has no angle."""
+    from reconstruction.sfm import widest_angles_deg
+
+    centres = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    points = np.array([[0.0, 0.0, 10.0], [0.0, 0.0, 10.0], [0.0, 0.0, 10.0]])
+    tracks = [np.array([0, 1]), np.array([0, 1, 2]), np.array([2])]
+    got = widest_angles_deg(points, tracks, centres)
+    assert got == pytest.approx([math.degrees(math.atan(0.1)), 45.0, 0.0], abs=1e-9)
+
+
+def test_accuracy_is_broken_down_by_triangulation_angle(tmp_path: Path) -> None:
+    """Points in the weak band (under 5 deg) that are 10 cm off, points seen across 30 deg on the
+    surface: each band's share and p90 say which points carry the error."""
+    from reconstruction import load_truth
+    from reconstruction.measure import accuracy
+    from reconstruction.sfm import SfmModel
+
+    truth = load_truth(write_site(tmp_path / "site", k=3))
+    # the box is 8 x 6 x 4 m centred on the origin: its south wall is y = -3
+    xs = np.linspace(-3.0, 3.0, 40)
+    on_wall = np.column_stack([xs, np.full(40, -3.0), np.full(40, 2.0)])
+    off_wall = on_wall[:10] + [0.0, -0.1, 0.0]
+    points = np.vstack([on_wall[10:], off_wall])
+    angles = np.concatenate([np.full(30, 30.0), np.full(10, 3.0)])
+    model = SfmModel(
+        ("a.jpg", "b.jpg", "c.jpg"), np.zeros((3, 3)), points, np.full(40, 3), angles, True, np.zeros((3, 3))
+    )
+    acc = accuracy([model], truth)
+    weak, _, _, good = acc.by_triangulation
+    assert (weak.points, good.points) == (10, 30) and weak.share == pytest.approx(0.25)
+    assert weak.p90_m == pytest.approx(0.1, abs=1e-6) and good.p90_m < 1e-6
