@@ -247,10 +247,12 @@ def triangulation_lines(results: dict[str, Any]) -> str:
                 if not bands:
                     continue
                 parts = [
-                    f"{b['lo_deg']:g}-{b['hi_deg']:g} deg {_pct(b['share'])} % (p90 {_cm(b['accuracy_p90_m'])} cm)"
+                    f"{b['lo_deg']:g}-{b['hi_deg']:g} deg {_pct(b['share'])} % "
+                    f"(p90 {_cm(b['accuracy_p90_m'])} cm)"
                     for b in bands
                 ]
-                lines.append(f"{site} {plan} (priors {priors}) points by triangulation angle: " + ", ".join(parts))
+                head = f"{site} {plan} (priors {priors}) points by triangulation angle: "
+                lines.append(head + ", ".join(parts))
     return "\n".join(lines)
 
 

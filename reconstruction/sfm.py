@@ -199,7 +199,9 @@ def _model(
     )
 
 
-def widest_angles_deg(points: FloatArray, tracks: Sequence[npt.NDArray[np.int64]], centres: FloatArray) -> FloatArray:
+def widest_angles_deg(
+    points: FloatArray, tracks: Sequence[npt.NDArray[np.int64]], centres: FloatArray
+) -> FloatArray:
     """Each point's widest angle (degrees) between the rays to two of the cameras that see it
     (``tracks[i]``: rows of ``centres``); 0 for a point seen from fewer than two.
 
