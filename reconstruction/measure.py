@@ -130,10 +130,11 @@ def _aligned_points(models: Sequence[SfmModel]) -> tuple[FloatArray, npt.NDArray
 
 def _bands(distance: FloatArray, angles: FloatArray) -> tuple[BandAccuracy, ...]:
     """The accuracy per triangulation band (NaN figures where a band has no point)."""
+    edges = TRIANGULATION_BANDS_DEG
+    band = np.clip(np.searchsorted(edges, angles, side="right") - 1, 0, len(edges) - 2)  # the top takes 180
     out = []
-    top = TRIANGULATION_BANDS_DEG[-1]
-    for lo, hi in zip(TRIANGULATION_BANDS_DEG[:-1], TRIANGULATION_BANDS_DEG[1:], strict=True):
-        d = distance[(angles >= lo) & ((angles < hi) | (hi == top))]
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        d = distance[band == i]
         _, _, p90, _, median = _nan_stats(d)
         share = len(d) / len(distance) if len(distance) else float("nan")
         out.append(BandAccuracy(lo, hi, len(d), share, median, p90))

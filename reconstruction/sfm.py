@@ -21,7 +21,7 @@ grown with the priors' error).
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -188,12 +188,13 @@ def _model(
     points = reconstruction.points3D.values()
     xyz = np.array([p.xyz for p in points], dtype=float).reshape(-1, 3)
     tracks = np.array([p.track.length() for p in points], dtype=np.int64)
+    centres = _centres(reconstruction)
     return SfmModel(
         tuple(img.name for img in images),
-        _centres(reconstruction),
+        centres,
         xyz,
         tracks,
-        _triangulation_angles(reconstruction, xyz),
+        _triangulation_angles(points, images, centres, xyz),
         aligned,
         geo_centres,
     )
@@ -219,15 +220,16 @@ def widest_angles_deg(
     return out
 
 
-def _triangulation_angles(reconstruction: Any, xyz: FloatArray) -> FloatArray:
-    """``widest_angles_deg`` of a pycolmap model's points, in its own frame (an angle does not
-    change under the similarity that aligns the model)."""
-    posed = [(i, img) for i, img in reconstruction.images.items() if img.has_pose]
-    row_of = {i: r for r, (i, _) in enumerate(posed)}
-    centres = np.array([img.projection_center() for _, img in posed], dtype=float).reshape(-1, 3)
+def _triangulation_angles(
+    points: Iterable[Any], images: Sequence[Any], centres: FloatArray, xyz: FloatArray
+) -> FloatArray:
+    """``widest_angles_deg`` of a pycolmap model's ``points`` (at ``xyz``), seen by its posed
+    ``images`` (centred at ``centres``, in their order): the angles are read in whichever frame
+    the model is in, since a similarity does not change them."""
+    row_of = {img.image_id: r for r, img in enumerate(images)}
     tracks = [
         np.array([row_of[e.image_id] for e in p.track.elements if e.image_id in row_of], dtype=np.int64)
-        for p in reconstruction.points3D.values()
+        for p in points
     ]
     return widest_angles_deg(xyz, tracks, centres)
 
